@@ -1,0 +1,1 @@
+"""Drone extraction: frames -> registration -> detections -> oriented boxes -> tracks."""

@@ -1,0 +1,1 @@
+"""truebox.loaders."""
