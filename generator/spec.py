@@ -373,7 +373,7 @@ def _parse_roadside(c: _Checker, raw: Any) -> RoadsideSpec | None:
     offset = c.number(r.get("time_offset_s", 0.0), "roadside.time_offset_s")
     fps = c.number(r["fps"], "roadside.fps", positive=True) if "fps" in r else None
     truth = c.file(r["truth"], "roadside.truth") if "truth" in r else None
-    if None in (video, size, intr, dist, corr, offset):
+    if any(x is None for x in (video, size, intr, dist, corr, offset)):
         return None
     return RoadsideSpec(
         video=video,
@@ -407,7 +407,7 @@ def _parse_gps(c: _Checker, raw: Any, refs: dict[str, float]) -> GpsSpec | None:
         if lon is not None and not -180 <= lon <= 180:
             c.fail("gps.origin.lon", f"expected a longitude in [-180, 180], got {lon}")
         alt = c.number(o.get("alt", 0.0), "gps.origin.alt") or 0.0
-    if None in (f, point, lat, lon):
+    if any(x is None for x in (f, point, lat, lon)):
         return None
     return GpsSpec(file=f, point=point, origin_lat=lat, origin_lon=lon, origin_alt=alt)
 
