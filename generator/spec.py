@@ -134,6 +134,12 @@ class KinematicsSpec:
     causal: bool = False
     polyorder: int = 2  # savgol
     standstill_speed_mps: float = 0.2  # heading/slip are NaN below this speed
+    # rts: measurement noise (None: estimated per track) and process noise densities
+    rts_position_noise_m: float | None = None
+    rts_yaw_noise_rad: float | None = None
+    rts_jerk_psd: float = 1.0  # (m/s^3)^2/Hz on d(a_lon)/dt
+    rts_lat_accel_psd: float = 0.002  # (m/s^2)^2/Hz on d(v_lat)/dt
+    rts_yaw_accel_psd: float = 0.002  # (rad/s^2)^2/Hz on d(yaw rate)/dt
 
 
 @dataclass(frozen=True)
@@ -413,7 +419,8 @@ def _parse_gps(c: _Checker, raw: Any, refs: dict[str, float]) -> GpsSpec | None:
 
 
 def _parse_kinematics(c: _Checker, raw: Any) -> KinematicsSpec:
-    keys = {"smoother", "window", "window_s", "causal", "polyorder", "standstill_speed_mps"}
+    rts_keys = ("rts_position_noise_m", "rts_yaw_noise_rad", "rts_jerk_psd", "rts_lat_accel_psd", "rts_yaw_accel_psd")
+    keys = {"smoother", "window", "window_s", "causal", "polyorder", "standstill_speed_mps", *rts_keys}
     k = c.mapping(raw, "kinematics", keys) if raw is not None else {}
     if k is None:
         return KinematicsSpec()
@@ -433,6 +440,9 @@ def _parse_kinematics(c: _Checker, raw: Any) -> KinematicsSpec:
         out["polyorder"] = c.integer(k["polyorder"], "kinematics.polyorder", minimum=0)
     if "standstill_speed_mps" in k:
         out["standstill_speed_mps"] = c.number(k["standstill_speed_mps"], "kinematics.standstill_speed_mps", minimum=0)
+    for key in rts_keys:
+        if key in k:
+            out[key] = c.number(k[key], f"kinematics.{key}", positive=True)
     return KinematicsSpec(**{key: val for key, val in out.items() if val is not None})
 
 

@@ -1,0 +1,491 @@
+"""Smoothers for a rigid body's planar pose (C position and yaw) on real time stamps.
+
+Every smoother takes the measured pose of one track, ``time_s (n,)``, ``x_m (n,)``,
+``y_m (n,)`` and the *unwrapped* ``yaw_rad (n,)``, and returns a `SmoothedPose`:
+the smoothed pose and its first and second time derivatives, all at the
+measurement times. Derivatives are taken with respect to time, never per
+frame, so uneven steps and dropped frames need no special case.
+
+Windows are time spans. A window given in frames (``KinematicsSpec.window``) is
+converted with the track's nominal frame period (median step), so a run of
+dropped frames shortens the sample count inside a window instead of widening
+it in time; ``window_s`` gives the span directly.
+
+Smoothers (``KinematicsSpec.smoother``):
+
+- ``moving_average``: the paper's centred average (21 points at 60 fps =
+  1/3 s), then central differences. At the ends of a track the window shrinks
+  symmetrically (half-width = distance to the nearer end), so the average
+  never leans to one side; the first and last samples are thus the raw
+  measurements. On uneven steps each mean is placed at the mean time of its
+  samples (see `MovingAverageSmoother.average`). Acceleration: the same
+  average on the velocity, then its derivative.
+- ``causal_moving_average`` (or ``moving_average`` with ``causal: true``): the
+  mean of the samples in the past window, backward differences, and the mean
+  carried forward from its mean time to the newest sample with that slope
+  (online use; no half-window lag in the position, the velocity still lags).
+- ``savgol``: Savitzky-Golay as a local least-squares polynomial in time of
+  degree ``polyorder`` over each window, evaluated (value, slope, curvature)
+  at the sample time. At the ends the window keeps its span and slides
+  inwards. With ``causal`` the window is the past only.
+- ``rts``: an extended Kalman filter on a planar rigid-body model, forward,
+  then a Rauch-Tung-Striebel pass backward (forward only with ``causal``).
+  See `RtsSmoother`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from truebox.generator.spec import KinematicsSpec
+
+__all__ = [
+    "SmoothedPose",
+    "MovingAverageSmoother",
+    "SavgolSmoother",
+    "RtsSmoother",
+    "make_smoother",
+    "window_half_width_s",
+    "estimate_noise_std",
+]
+
+
+@dataclass(frozen=True)
+class SmoothedPose:
+    """Smoothed pose of the box centre C and its time derivatives, ground frame.
+
+    All arrays have shape ``(n,)``, one value per input sample.
+
+    Attributes:
+        time_s: sample times, seconds.
+        x_m, y_m: smoothed position of C, metres (X east, Y north).
+        yaw_rad: smoothed yaw, radians, unwrapped (continuous).
+        vx_mps, vy_mps: velocity of C, m/s.
+        ax_mps2, ay_mps2: acceleration of C, m/s^2.
+        yaw_rate_radps: d yaw / dt, rad/s.
+        yaw_accel_radps2: d^2 yaw / dt^2, rad/s^2.
+    """
+
+    time_s: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    yaw_rad: np.ndarray
+    vx_mps: np.ndarray
+    vy_mps: np.ndarray
+    ax_mps2: np.ndarray
+    ay_mps2: np.ndarray
+    yaw_rate_radps: np.ndarray
+    yaw_accel_radps2: np.ndarray
+
+    @classmethod
+    def nan(cls, time_s: np.ndarray) -> "SmoothedPose":
+        n = np.full(np.shape(time_s), np.nan)
+        return cls(np.asarray(time_s, float), *(n.copy() for _ in range(9)))
+
+
+def window_half_width_s(time_s: np.ndarray, spec: KinematicsSpec) -> float:
+    """Half the smoothing window, seconds: ``window_s / 2`` or ``window * nominal_dt / 2``.
+
+    The nominal frame period is the median step of ``time_s (n,)``.
+    """
+    if spec.window_s is not None:
+        return 0.5 * float(spec.window_s)
+    window = spec.window if spec.window is not None else 21
+    steps = np.diff(np.asarray(time_s, float))
+    dt = float(np.median(steps)) if steps.size else 0.0
+    return 0.5 * window * dt
+
+
+def _check_series(time_s: np.ndarray, *series: np.ndarray) -> tuple[np.ndarray, ...]:
+    t = np.asarray(time_s, dtype=np.float64)
+    if t.ndim != 1:
+        raise ValueError(f"time_s: expected shape (n,), got {t.shape}")
+    out = [t]
+    for i, s in enumerate(series):
+        a = np.asarray(s, dtype=np.float64)
+        if a.shape != t.shape:
+            raise ValueError(f"series {i}: expected shape {t.shape} like time_s, got {a.shape}")
+        out.append(a)
+    steps = np.diff(t)
+    bad = np.flatnonzero(~(steps > 0))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"time_s must be strictly increasing; sample {i + 1} ({t[i + 1]!r} s) follows {t[i]!r} s")
+    return tuple(out)
+
+
+def _derivative(t: np.ndarray, y: np.ndarray, causal: bool) -> np.ndarray:
+    """dy/dt on an uneven grid: second-order central differences, or backward ones when causal."""
+    if t.size < 2:
+        return np.full_like(y, np.nan)
+    if causal:
+        d = np.empty_like(y)
+        d[1:] = np.diff(y) / np.diff(t)
+        d[0] = d[1]
+        return d
+    return np.gradient(y, t, edge_order=1)
+
+
+# -- moving average -------------------------------------------------------------
+
+
+class MovingAverageSmoother:
+    """The paper's moving average, centred (shrinking symmetric ends) or causal.
+
+    Args:
+        half_width_s: half the window span, seconds (``None``: from ``window``
+            frames and the track's median step at call time).
+        window: window in frames, used when ``half_width_s`` is None.
+        causal: average over the past ``2 * half_width_s`` only.
+    """
+
+    def __init__(self, half_width_s: float | None = None, window: int = 21, causal: bool = False):
+        self.half_width_s = half_width_s
+        self.window = window
+        self.causal = causal
+
+    def _half(self, t: np.ndarray) -> float:
+        if self.half_width_s is not None:
+            return float(self.half_width_s)
+        return window_half_width_s(t, KinematicsSpec(window=self.window))
+
+    def window_means(self, t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sample means of ``t`` and ``y (n,)`` over each sample's window: ``(t_mean, y_mean)``."""
+        h = self._half(t)
+        eps = 1e-9 * max(1.0, abs(t[-1]))
+        if self.causal:
+            lo = np.searchsorted(t, t - 2.0 * h - eps, side="left")
+            hi = np.arange(1, t.size + 1)
+        else:
+            half = np.minimum(h, np.minimum(t - t[0], t[-1] - t))
+            lo = np.searchsorted(t, t - half - eps, side="left")
+            hi = np.searchsorted(t, t + half + eps, side="right")
+        count = hi - lo
+        ct = np.concatenate([[0.0], np.cumsum(t - t[0])])
+        cy = np.concatenate([[0.0], np.cumsum(y)])
+        return t[0] + (ct[hi] - ct[lo]) / count, (cy[hi] - cy[lo]) / count
+
+    def average(self, t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Moving average of ``y (n,)`` and its time derivative, both at the sample times ``t (n,)``.
+
+        The mean of the samples in a window is the value of the signal at the
+        mean time of those samples, which is the window centre only on an even
+        grid. So the means are differentiated against their mean times and
+        placed back at ``t``: interpolated (centred) or extrapolated from the
+        past (causal). On an even grid this is exactly the paper's average and
+        central difference; on an uneven one a straight line stays exact.
+        """
+        tm, ym = self.window_means(t, y)
+        if self.causal:
+            d = np.zeros_like(ym)
+            step = np.diff(tm)
+            ok = step > 1e-12 * max(1.0, abs(t[-1]))
+            d[1:][ok] = np.diff(ym)[ok] / step[ok]
+            for i in np.flatnonzero(~ok) + 1:  # a repeated window keeps the last slope
+                d[i] = d[i - 1]
+            d[0] = d[1] if t.size > 1 else 0.0
+            return ym + d * (t - tm), d
+        tu, first = np.unique(tm, return_index=True)
+        yu = ym[first]
+        if tu.size < 2:
+            return ym, np.zeros_like(ym)
+        du = np.gradient(yu, tu, edge_order=1)
+        return np.interp(t, tu, yu), np.interp(t, tu, du)
+
+    def smooth(self, time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray) -> SmoothedPose:
+        """Smooth one track. Inputs ``(n,)``; ``yaw_rad`` unwrapped. Returns a `SmoothedPose`."""
+        t, x, y, yaw = _check_series(time_s, x_m, y_m, yaw_rad)
+        if t.size < 2:
+            return SmoothedPose.nan(t)
+        (xs, vx), (ys, vy), (ps, w) = (self.average(t, s) for s in (x, y, yaw))
+        # Acceleration: the same average on the velocity, then its derivative.
+        (_, ax), (_, ay), (_, al) = (self.average(t, s) for s in (vx, vy, w))
+        return SmoothedPose(t, xs, ys, ps, vx, vy, ax, ay, w, al)
+
+
+# -- Savitzky-Golay on uneven time ---------------------------------------------------
+
+
+class SavgolSmoother:
+    """Local polynomial least squares in time (Savitzky-Golay generalised to uneven steps).
+
+    Args:
+        half_width_s: half the window span, seconds (``None``: from ``window`` frames).
+        window: window in frames, used when ``half_width_s`` is None.
+        polyorder: polynomial degree (>= 2 gives an acceleration, else it is 0).
+        causal: fit on the past window and evaluate at its newest sample.
+    """
+
+    def __init__(self, half_width_s: float | None = None, window: int = 21, polyorder: int = 2, causal: bool = False):
+        if polyorder < 1:
+            raise ValueError(f"savgol polyorder must be >= 1 to give a velocity, got {polyorder}")
+        self.half_width_s = half_width_s
+        self.window = window
+        self.polyorder = polyorder
+        self.causal = causal
+
+    def _windows(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = self.half_width_s if self.half_width_s is not None else window_half_width_s(t, KinematicsSpec(window=self.window))
+        span = 2.0 * h
+        eps = 1e-9 * max(1.0, abs(t[-1]))
+        if self.causal:
+            start = t - span
+        else:
+            # Keep the full span at the ends by sliding the window inwards.
+            start = np.clip(t - h, t[0], max(t[0], t[-1] - span))
+        lo = np.searchsorted(t, start - eps, side="left")
+        hi = np.searchsorted(t, start + span + eps, side="right")
+        hi = np.maximum(hi, np.arange(t.size) + 1)
+        return lo, hi
+
+    def fit(self, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Local fits of ``values (n, k)`` at ``t (n,)``.
+
+        Returns ``(3, n, k)``: value, first and second derivative at each sample
+        (the second is 0 for ``polyorder`` 1). Windows with fewer samples than
+        ``polyorder + 1`` use the highest degree they support.
+        """
+        n = t.size
+        lo, hi = self._windows(t)
+        width = int((hi - lo).max())
+        idx = lo[:, None] + np.arange(width)[None, :]
+        mask = idx < hi[:, None]
+        idx = np.minimum(idx, n - 1)
+        scale = np.maximum(t[hi - 1] - t[lo], 1e-12)[:, None]
+        tau = (t[idx] - t[:, None]) / scale  # (n, width), dimensionless
+        order = np.minimum(self.polyorder, (hi - lo) - 1)
+        deg = self.polyorder
+        powers = tau[..., None] ** np.arange(deg + 1)  # (n, width, deg+1)
+        # Columns above a short window's supported degree are switched off.
+        active = (np.arange(deg + 1)[None, :] <= order[:, None]).astype(float)
+        A = powers * mask[..., None] * active[:, None, :]
+        ata = np.einsum("nwi,nwj->nij", A, A) + np.eye(deg + 1)[None] * (1.0 - active)[:, :, None]
+        vals = values[idx]  # (n, width, k)
+        atb = np.einsum("nwi,nwk->nik", A, vals * mask[..., None])
+        coef = np.linalg.solve(ata, atb)  # (n, deg+1, k)
+        s = scale[:, 0][:, None]
+        out = np.zeros((3, n, values.shape[1]))
+        out[0] = coef[:, 0]
+        out[1] = coef[:, 1] / s
+        if deg >= 2:
+            out[2] = 2.0 * coef[:, 2] / s**2
+        return out
+
+    def smooth(self, time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray) -> SmoothedPose:
+        """Smooth one track. Inputs ``(n,)``; ``yaw_rad`` unwrapped. Returns a `SmoothedPose`."""
+        t, x, y, yaw = _check_series(time_s, x_m, y_m, yaw_rad)
+        if t.size < 2:
+            return SmoothedPose.nan(t)
+        f = self.fit(t, np.stack([x, y, yaw], axis=1))
+        return SmoothedPose(t, f[0, :, 0], f[0, :, 1], f[0, :, 2], f[1, :, 0], f[1, :, 1],
+                            f[2, :, 0], f[2, :, 1], f[1, :, 2], f[2, :, 2])  # fmt: skip
+
+
+# -- Rauch-Tung-Striebel on a planar rigid-body model ------------------------------------
+
+# State: x, y (C, ground), psi (yaw), u, w (velocity of C along / across the body
+# axis), omega (yaw rate), a (du/dt).
+_NX = 7
+_X, _Y, _PSI, _U, _W, _OM, _A = range(_NX)
+
+
+def estimate_noise_std(time_s: np.ndarray, values: np.ndarray) -> float:
+    """Robust white-noise std of a smooth signal from its third differences.
+
+    For white noise of std s, the third difference of consecutive samples has
+    std ``s * sqrt(20)``; a motion that is smooth at the sampling rate adds
+    little to it. The median absolute deviation keeps outliers out.
+    ``time_s`` is only used to drop samples across gaps longer than 3 median steps.
+    """
+    t = np.asarray(time_s, float)
+    v = np.asarray(values, float)
+    if v.size < 8:
+        return float("nan")
+    dt = np.diff(t)
+    med = np.median(dt)
+    ok = dt <= 3.0 * med
+    d3 = np.diff(v, 3)
+    ok3 = ok[:-2] & ok[1:-1] & ok[2:]
+    d3 = d3[ok3]
+    if d3.size < 4:
+        return float("nan")
+    mad = np.median(np.abs(d3 - np.median(d3)))
+    return float(1.4826 * mad / np.sqrt(20.0))
+
+
+class RtsSmoother:
+    """EKF forward + Rauch-Tung-Striebel backward on a planar rigid-body model.
+
+    The state is ``[x, y, psi, u, w, omega, a]``: the position of C, the yaw,
+    the velocity of C in body axes (``u`` along, ``w`` across), the yaw rate and
+    ``du/dt``. The path follows from the yaw and the body velocity,
+    ``d(x, y)/dt = R(psi) (u, w)``, so position and yaw are estimated jointly and
+    the yaw rate agrees with the curvature of the path; ``w`` carries the slip of
+    C (``omega * d_CR`` for a bicycle model) and is free to change slowly, so no
+    single reference point is forced to have zero slip.
+
+    Process noise is continuous white noise on ``da/dt`` (``jerk_psd``,
+    (m/s^3)^2/Hz), ``dw/dt`` (``lat_accel_psd``, (m/s^2)^2/Hz) and
+    ``d omega/dt`` (``yaw_accel_psd``, (rad/s^2)^2/Hz). Measurement noise
+    (``position_noise_m``, ``yaw_noise_rad``) is estimated per track from the
+    data (`estimate_noise_std`) when not given, with a floor of 1 mm and 0.1 mrad.
+
+    Args:
+        causal: forward filter only (online estimate at each time).
+    """
+
+    def __init__(
+        self,
+        position_noise_m: float | None = None,
+        yaw_noise_rad: float | None = None,
+        jerk_psd: float = 1.0,
+        lat_accel_psd: float = 0.002,
+        yaw_accel_psd: float = 0.002,
+        causal: bool = False,
+    ):
+        self.position_noise_m = position_noise_m
+        self.yaw_noise_rad = yaw_noise_rad
+        self.jerk_psd = jerk_psd
+        self.lat_accel_psd = lat_accel_psd
+        self.yaw_accel_psd = yaw_accel_psd
+        self.causal = causal
+
+    @staticmethod
+    def _predict(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Midpoint propagation of the state over ``dt``; returns the new state and its Jacobian."""
+        psi, u, w, om, a = s[_PSI], s[_U], s[_W], s[_OM], s[_A]
+        pm = psi + 0.5 * om * dt
+        um = u + 0.5 * a * dt
+        c, sn = np.cos(pm), np.sin(pm)
+        out = s.copy()
+        out[_X] += dt * (um * c - w * sn)
+        out[_Y] += dt * (um * sn + w * c)
+        out[_PSI] += om * dt
+        out[_U] += a * dt
+        F = np.eye(_NX)
+        dxp = dt * (-um * sn - w * c)
+        dyp = dt * (um * c - w * sn)
+        F[_X, _PSI], F[_X, _OM], F[_X, _U], F[_X, _W], F[_X, _A] = dxp, 0.5 * dt * dxp, dt * c, -dt * sn, 0.5 * dt * dt * c
+        F[_Y, _PSI], F[_Y, _OM], F[_Y, _U], F[_Y, _W], F[_Y, _A] = dyp, 0.5 * dt * dyp, dt * sn, dt * c, 0.5 * dt * dt * sn
+        F[_PSI, _OM] = dt
+        F[_U, _A] = dt
+        return out, F
+
+    def _process_noise(self, psi: float, dt: float) -> np.ndarray:
+        qj, ql, qo = self.jerk_psd, self.lat_accel_psd, self.yaw_accel_psd
+        d2, d3, d4, d5 = dt**2, dt**3, dt**4, dt**5
+        Q = np.zeros((_NX, _NX))
+        e1 = np.array([np.cos(psi), np.sin(psi)])
+        e2 = np.array([-np.sin(psi), np.cos(psi)])
+        # Jerk drives (along, u, a) as a triple integrator; lateral noise drives (across, w).
+        Q[:2, :2] = qj * d5 / 20.0 * np.outer(e1, e1) + ql * d3 / 3.0 * np.outer(e2, e2)
+        Q[:2, _U] = Q[_U, :2] = qj * d4 / 8.0 * e1
+        Q[:2, _A] = Q[_A, :2] = qj * d3 / 6.0 * e1
+        Q[:2, _W] = Q[_W, :2] = ql * d2 / 2.0 * e2
+        Q[_U, _U], Q[_U, _A], Q[_A, _U], Q[_A, _A] = qj * d3 / 3.0, qj * d2 / 2.0, qj * d2 / 2.0, qj * dt
+        Q[_W, _W] = ql * dt
+        Q[_PSI, _PSI], Q[_PSI, _OM], Q[_OM, _PSI], Q[_OM, _OM] = qo * d3 / 3.0, qo * d2 / 2.0, qo * d2 / 2.0, qo * dt
+        return Q
+
+    def _initial(self, t: np.ndarray, z: np.ndarray, r_pos: float, r_yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        k = int(np.searchsorted(t, t[0] + 0.5, side="right"))
+        k = max(min(k, t.size), 2)
+        tt = t[:k] - t[0]
+        s = np.zeros(_NX)
+        fits = [np.polyfit(tt, z[:k, j], 1) for j in range(3)] if k >= 3 else None
+        if fits is not None:
+            s[_X], s[_Y], s[_PSI] = fits[0][1], fits[1][1], fits[2][1]
+            vx, vy, s[_OM] = fits[0][0], fits[1][0], fits[2][0]
+        else:
+            s[_X], s[_Y], s[_PSI] = z[0]
+            vx, vy = (z[1, :2] - z[0, :2]) / (t[1] - t[0])
+        c, sn = np.cos(s[_PSI]), np.sin(s[_PSI])
+        s[_U] = vx * c + vy * sn
+        s[_W] = -vx * sn + vy * c
+        P = np.diag([r_pos**2 * 4, r_pos**2 * 4, r_yaw**2 * 4, 4.0, 1.0, 0.25, 4.0])
+        return s, P
+
+    def smooth(self, time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray) -> SmoothedPose:
+        """Smooth one track. Inputs ``(n,)``; ``yaw_rad`` unwrapped. Returns a `SmoothedPose`."""
+        t, x, y, yaw = _check_series(time_s, x_m, y_m, yaw_rad)
+        n = t.size
+        if n < 2:
+            return SmoothedPose.nan(t)
+        z = np.stack([x, y, yaw], axis=1)
+        r_pos = self.position_noise_m
+        if r_pos is None:
+            r_pos = np.nanmean([estimate_noise_std(t, x), estimate_noise_std(t, y)])
+            r_pos = 0.02 if not np.isfinite(r_pos) else r_pos
+        r_yaw = self.yaw_noise_rad
+        if r_yaw is None:
+            r_yaw = estimate_noise_std(t, yaw)
+            r_yaw = 0.003 if not np.isfinite(r_yaw) else r_yaw
+        r_pos, r_yaw = max(r_pos, 1e-3), max(r_yaw, 1e-4)
+        R = np.diag([r_pos**2, r_pos**2, r_yaw**2])
+        H = np.zeros((3, _NX))
+        H[0, _X] = H[1, _Y] = H[2, _PSI] = 1.0
+        s, P = self._initial(t, z, r_pos, r_yaw)
+        xf = np.empty((n, _NX))
+        Pf = np.empty((n, _NX, _NX))
+        xp = np.empty((n, _NX))
+        Pp = np.empty((n, _NX, _NX))
+        Fs = np.empty((n, _NX, _NX))
+        eye = np.eye(_NX)
+        for k in range(n):
+            if k > 0:
+                dt = t[k] - t[k - 1]
+                s, F = self._predict(s, dt)
+                P = F @ P @ F.T + self._process_noise(s[_PSI], dt)
+                Fs[k] = F
+            xp[k], Pp[k] = s, P
+            S = P[:3, :3] + R  # H P H^T + R with H selecting x, y, psi
+            K = np.linalg.solve(S, P[:3, :]).T  # P H^T S^-1 (S symmetric)
+            s = s + K @ (z[k] - s[:3])
+            IKH = eye - K @ H
+            P = IKH @ P @ IKH.T + K @ R @ K.T  # Joseph form keeps P symmetric positive
+            xf[k], Pf[k] = s, P
+        xs = xf.copy()
+        if not self.causal:
+            Ps = Pf[-1]
+            for k in range(n - 2, -1, -1):
+                G = np.linalg.solve(Pp[k + 1], Fs[k + 1] @ Pf[k]).T  # Pf F^T Pp^-1 (Pp symmetric)
+                xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
+                Ps = Pf[k] + G @ (Ps - Pp[k + 1]) @ G.T
+        psi, u, w, om, a = xs[:, _PSI], xs[:, _U], xs[:, _W], xs[:, _OM], xs[:, _A]
+        c, sn = np.cos(psi), np.sin(psi)
+        wdot = _derivative(t, w, self.causal)
+        alpha = _derivative(t, om, self.causal)
+        a_lon = a - om * w
+        a_lat = wdot + om * u
+        return SmoothedPose(
+            t, xs[:, _X], xs[:, _Y], psi, u * c - w * sn, u * sn + w * c,
+            a_lon * c - a_lat * sn, a_lon * sn + a_lat * c, om, alpha,
+        )  # fmt: skip
+
+
+def make_smoother(spec: KinematicsSpec) -> "MovingAverageSmoother | SavgolSmoother | RtsSmoother":
+    """The smoother ``spec`` names, configured from it (``window_s`` wins over ``window``).
+
+    Windows given in frames are converted to seconds per track, at call time.
+    """
+    half = 0.5 * spec.window_s if spec.window_s is not None else None
+    window = spec.window if spec.window is not None else 21
+    name = spec.smoother
+    if name == "moving_average":
+        return MovingAverageSmoother(half, window, causal=spec.causal)
+    if name == "causal_moving_average":
+        return MovingAverageSmoother(half, window, causal=True)
+    if name == "savgol":
+        return SavgolSmoother(half, window, polyorder=spec.polyorder, causal=spec.causal)
+    if name == "rts":
+        return RtsSmoother(
+            position_noise_m=spec.rts_position_noise_m,
+            yaw_noise_rad=spec.rts_yaw_noise_rad,
+            jerk_psd=spec.rts_jerk_psd,
+            lat_accel_psd=spec.rts_lat_accel_psd,
+            yaw_accel_psd=spec.rts_yaw_accel_psd,
+            causal=spec.causal,
+        )
+    raise ValueError(f"kinematics.smoother: unknown smoother {name!r} (expected moving_average, causal_moving_average, savgol or rts)")
