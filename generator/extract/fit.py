@@ -1,0 +1,655 @@
+"""True oriented boxes: coarse pose from the blob, then direct alignment of the track's own template.
+
+The paper correlates the vehicle's image rotated through 360 degrees with the
+detection box. Here the search is local and continuous instead: the coarse pose
+(minimum-area rectangle of the blob, or the track's motion prediction) seeds an
+inverse-compositional Lucas-Kanade alignment over (u, v, angle) of the track's
+appearance template, with zero-mean / unit-variance normalisation (the Gauss-Newton
+form of maximising NCC), robust (Huber) weights and a coarse-to-fine blur. The
+result is sub-pixel and sub-0.1-degree without a grid.
+
+Each track's template is its own image, cut from the plate image on the track's
+first confident frames (fully visible, alone in its blob) and averaged over the
+next few aligned frames. Alignment poses are poses of the template frame; the
+vehicle body inside the template (centre offset, axis, length, width) is
+estimated once per track from the blob masks of its confident frames mapped into
+the template frame (shadow pixels removed), see :meth:`OrientedBoxFitter.body_of`.
+
+Frames: plate pixels, u right, v down. A plate angle ``a`` is ``atan2(dv, du)`` of
+the forward direction (clockwise on screen). Template pixel (c, r) sits at body
+coordinates ``x = c - cx`` (ahead) and ``y = r - cy`` (to the vehicle's right on
+screen), and maps to the plate at ``C + R(a) @ [x, y]``: a rotation, never a mirror.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from truebox.generator.extract.types import Blobs, OrientedBoxes
+
+__all__ = ["OrientedBoxFitter", "BodyGeometry", "body_from_coverage", "coarse_boxes", "to_gray"]
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` BGR or ``(H, W)`` uint8/float image -> ``(H, W)`` float32 grey."""
+    img = np.asarray(image)
+    if img.ndim == 3:
+        if img.shape[2] != 3:
+            raise ValueError(f"image: expected (H, W, 3) BGR or (H, W) grey, got shape {img.shape}")
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.dtype == np.uint8 else img @ np.float32([0.114, 0.587, 0.299])
+    elif img.ndim != 2:
+        raise ValueError(f"image: expected (H, W, 3) BGR or (H, W) grey, got shape {img.shape}")
+    return img.astype(np.float32, copy=False)
+
+
+def _angle_of(forward: np.ndarray) -> np.ndarray:
+    f = np.asarray(forward, dtype=np.float64)
+    return np.arctan2(f[..., 1], f[..., 0])
+
+
+def _unit(angle: np.ndarray) -> np.ndarray:
+    a = np.asarray(angle, dtype=np.float64)
+    return np.stack([np.cos(a), np.sin(a)], axis=-1)
+
+
+def coarse_boxes(blobs: Blobs) -> OrientedBoxes:
+    """Minimum-area rectangles of the blob masks, in plate pixels.
+
+    Forward is along the long side with an arbitrary sign (the tracker decides
+    the front from motion). Score is 0: nothing was matched yet.
+    """
+    n = len(blobs)
+    center = np.zeros((n, 2))
+    forward = np.zeros((n, 2))
+    length = np.zeros(n)
+    width = np.zeros(n)
+    for i in range(n):
+        center[i], forward[i], length[i], width[i] = _mask_rectangle(blobs.masks[i], blobs.boxes_xyxy[i, :2])
+    return OrientedBoxes(
+        center_px=center,
+        forward_px=forward,
+        length_px=length,
+        width_px=width,
+        score=np.zeros(n),
+        truncated=np.asarray(blobs.touches_edge, dtype=bool).copy(),
+        occluded=np.zeros(n, bool),
+        blob_index=np.arange(n),
+    )
+
+
+def _mask_rectangle(mask: np.ndarray, origin_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Minimum-area rectangle of a boolean mask whose top-left pixel is at ``origin_uv``.
+
+    Pixels are unit squares, so the rectangle is fitted on the pixel corners.
+    """
+    vv, uu = np.nonzero(mask)
+    if uu.size == 0:
+        c = np.asarray(origin_uv, dtype=np.float64) + np.array(mask.shape[::-1]) / 2.0 - 0.5
+        return c, np.array([1.0, 0.0]), 0.0, 0.0
+    corners = np.concatenate(
+        [np.stack([uu + du, vv + dv], axis=1) for du, dv in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5))]
+    ).astype(np.float32)
+    (cu, cv_), (w, h), ang = cv2.minAreaRect(corners)
+    a = np.deg2rad(ang)
+    if w >= h:
+        fwd, length, width = np.array([np.cos(a), np.sin(a)]), w, h
+    else:
+        fwd, length, width = np.array([-np.sin(a), np.cos(a)]), h, w
+    return np.asarray(origin_uv, dtype=np.float64) + [cu, cv_], fwd, float(length), float(width)
+
+
+@dataclass(frozen=True)
+class BodyGeometry:
+    """The vehicle body inside a track's template frame, plate pixels.
+
+    Attributes:
+        offset_px: ``(2,)`` body centre in template body coordinates (ahead, right).
+        angle_rad: body axis relative to the template's x axis (plate angle sense).
+        length_px, width_px: body size.
+        frames: number of frames the estimate used (0: the coarse rectangle).
+    """
+
+    offset_px: np.ndarray
+    angle_rad: float
+    length_px: float
+    width_px: float
+    frames: int
+
+
+@dataclass(frozen=True)
+class _Level:
+    sigma: float
+    tn: np.ndarray  # (N,) normalised template at the mask pixels
+    sd: np.ndarray  # (N, 3) steepest-descent images
+    xy: np.ndarray  # (N, 2) body coordinates of the mask pixels
+
+
+class _Template:
+    """One track's appearance in its own body-aligned frame (mutable while it is being learned)."""
+
+    def __init__(self, chip: np.ndarray, mask: np.ndarray, body: BodyGeometry, sigmas: tuple[float, ...]):
+        self.sum = chip.astype(np.float64)
+        self.count = 1
+        self.mask = mask
+        self.h, self.w = chip.shape
+        self.cx, self.cy = (self.w - 1) / 2.0, (self.h - 1) / 2.0
+        self.coarse = body
+        self.sigmas = sigmas
+        self.fg_sum = np.zeros(chip.shape, np.float64)
+        self.fg_count = 0
+        self.flipped = False
+        self._build()
+
+    def _build(self) -> None:
+        chip = (self.sum / self.count).astype(np.float32)
+        rr, cc = np.nonzero(self.mask)
+        xy = np.stack([cc - self.cx, rr - self.cy], axis=1).astype(np.float64)
+        levels = []
+        for s in self.sigmas:
+            t = cv2.GaussianBlur(chip, (0, 0), s) if s > 0 else chip
+            vals = t[rr, cc].astype(np.float64)
+            mu, sd = vals.mean(), vals.std() + 1e-6
+            tn_img = (t - mu) / sd
+            gy, gx = np.gradient(tn_img.astype(np.float64))
+            gxs, gys = gx[rr, cc], gy[rr, cc]
+            sdi = np.stack([gxs, gys, -xy[:, 1] * gxs + xy[:, 0] * gys], axis=1)
+            levels.append(_Level(s, tn_img[rr, cc], sdi, xy))
+        self.levels = levels
+        self.chip = chip
+
+    def add_appearance(self, chip: np.ndarray) -> None:
+        self.sum += chip
+        self.count += 1
+        self._build()
+
+    def rotate_half_turn(self) -> None:
+        """The track's front was decided opposite: turn the template by 180 degrees (exact on the grid)."""
+        self.sum = self.sum[::-1, ::-1].copy()
+        self.mask = self.mask[::-1, ::-1].copy()
+        self.fg_sum = self.fg_sum[::-1, ::-1].copy()
+        self.flipped = not self.flipped
+        self._build()
+
+    def affine(self, center: np.ndarray, angle: float) -> np.ndarray:
+        """``(2, 3)`` template pixel (c, r) -> plate (u, v)."""
+        c, s = np.cos(angle), np.sin(angle)
+        R = np.array([[c, -s], [s, c]])
+        t = np.asarray(center, dtype=np.float64) - R @ [self.cx, self.cy]
+        return np.hstack([R, t[:, None]])
+
+
+class OrientedBoxFitter:
+    """Oriented vehicle boxes of one frame from blobs and the tracks' predicted poses.
+
+    Args:
+        margin_px: template border around the body, plate pixels.
+        sigmas: blur of the coarse-to-fine alignment levels, pixels.
+        max_iterations: Gauss-Newton steps per level.
+        min_score: NCC below which an alignment is rejected.
+        confident_score: NCC above which a frame may teach the template and the size.
+        template_frames: aligned frames averaged into a template before it is frozen.
+        huber: robust threshold on the normalised residual.
+        occluded_inliers: fraction of template pixels agreeing below which a box is flagged occluded.
+        shadow_ratio: ``(lo, hi)`` of image / background brightness that counts as shadow
+            (when a background is given).
+        stable_area: relative blob-area change between two frames below which a
+            new track is taken as fully in view and its template is cut.
+    """
+
+    def __init__(
+        self,
+        *,
+        margin_px: int = 5,
+        sigmas: tuple[float, ...] = (2.0, 0.0),
+        max_iterations: int = 25,
+        min_score: float = 0.5,
+        confident_score: float = 0.8,
+        template_frames: int = 8,
+        huber: float = 1.2,
+        occluded_inliers: float = 0.85,
+        shadow_ratio: tuple[float, float] = (0.35, 0.85),
+        stable_area: float = 0.08,
+        mask_grow_px: int = 0,
+    ):
+        self.margin_px = int(margin_px)
+        self.sigmas = tuple(float(s) for s in sigmas)
+        self.max_iterations = int(max_iterations)
+        self.min_score = float(min_score)
+        self.confident_score = float(confident_score)
+        self.template_frames = int(template_frames)
+        self.huber = float(huber)
+        self.occluded_inliers = float(occluded_inliers)
+        self.shadow_ratio = shadow_ratio
+        self.stable_area = float(stable_area)
+        self.mask_grow_px = int(mask_grow_px)
+        self._last_area: dict[int, float] = {}
+        self._templates: dict[int, _Template] = {}
+        self._bodies: dict[int, BodyGeometry] = {}
+
+    # -- public ---------------------------------------------------------------
+
+    def has_template(self, track_id: int) -> bool:
+        return int(track_id) in self._templates
+
+    def fit(
+        self,
+        image: np.ndarray,
+        blobs: Blobs,
+        priors=None,
+        *,
+        valid_mask: np.ndarray | None = None,
+        background: np.ndarray | None = None,
+    ) -> OrientedBoxes:
+        """Fit the boxes of one frame.
+
+        Args:
+            image: ``(H, W, 3)`` BGR or ``(H, W)`` plate image of this frame.
+            blobs: the frame's moving-object detections.
+            priors: the tracks' predicted states at this frame (``TrackStates``:
+                ``track_id``, ``center_px``, ``forward_px``, ``length_px``,
+                ``width_px``, ``front_known``) or None.
+            valid_mask: ``(H, W)`` bool, plate pixels this frame covers.
+            background: ``(H, W[, 3])`` background plate, for shadow removal.
+
+        Returns:
+            OrientedBoxes: first one box per prior that was found (template
+            alignment, or the coarse rectangle of its blob while the track has no
+            template), then the coarse boxes of the blobs no prior explains.
+            ``blob_index`` is the blob a box lies on, -1 for none. For a track
+            with a template the box is its template frame; :meth:`body_of` gives
+            the body inside it.
+        """
+        gray = to_gray(image)
+        H, W = gray.shape
+        if valid_mask is not None and valid_mask.shape != (H, W):
+            raise ValueError(f"valid_mask: expected shape {(H, W)}, got {valid_mask.shape}")
+        bg = to_gray(background) if background is not None else None
+        coarse = coarse_boxes(blobs)
+        label = _blob_label_lookup(blobs, (H, W))
+        out: list[tuple] = []
+        claimed = np.zeros(len(blobs), bool)
+        n_prior = 0 if priors is None else len(priors.track_id)
+        alive = set()
+        for k in range(n_prior):
+            tid = int(priors.track_id[k])
+            alive.add(tid)
+            c0 = np.asarray(priors.center_px[k], dtype=np.float64)
+            f0 = np.asarray(priors.forward_px[k], dtype=np.float64)
+            tpl = self._templates.get(tid)
+            if tpl is None:
+                bi = _nearest_blob(coarse, c0, max(priors.length_px[k], priors.width_px[k]) * 0.6 + 4.0, claimed)
+                if bi < 0:
+                    continue
+                claimed[bi] = True
+                f = coarse.forward_px[bi] * (1.0 if coarse.forward_px[bi] @ f0 >= 0 else -1.0)
+                area = float(blobs.masks[bi].sum())
+                last = self._last_area.get(tid)
+                self._last_area[tid] = area
+                stable = last is not None and abs(area - last) <= self.stable_area * max(area, last)
+                if stable and not coarse.truncated[bi] and not _blob_shared(blobs, bi, priors, k):
+                    tpl = self._start_template(tid, gray, bg, blobs, bi, coarse.center_px[bi], f,
+                                               coarse.length_px[bi], coarse.width_px[bi])  # fmt: skip
+                if tpl is None:
+                    out.append((coarse.center_px[bi], f, coarse.length_px[bi], coarse.width_px[bi], 0.0,
+                                bool(coarse.truncated[bi]), False, bi))  # fmt: skip
+                    continue
+                c0 = coarse.center_px[bi]
+                f0 = f
+            res = self._align(gray, tpl, c0, float(_angle_of(f0)), valid_mask)
+            if res is None:
+                continue
+            c, a, score, inliers, truncated = res
+            if score < self.min_score:
+                continue
+            bi = label(c)
+            if bi >= 0:
+                claimed[bi] = True
+            occluded = inliers < self.occluded_inliers
+            out.append((c, _unit(a), tpl.coarse.length_px, tpl.coarse.width_px, score, truncated, occluded, bi))
+            if score >= self.confident_score and not occluded and not truncated:
+                self._learn(tid, tpl, gray, bg, c, a, blobs, bi, priors, k)
+        # Claim blobs mostly covered by the found boxes (a merged blob is split by them).
+        for i in np.flatnonzero(~claimed):
+            if _covered_fraction(blobs, i, out) > 0.5:
+                claimed[i] = True
+        for i in np.flatnonzero(~claimed):
+            out.append((coarse.center_px[i], coarse.forward_px[i], coarse.length_px[i], coarse.width_px[i], 0.0,
+                        bool(coarse.truncated[i]), False, int(i)))  # fmt: skip
+        for tid in list(self._templates):
+            if tid not in alive:
+                self._retire(tid)
+        for tid in list(self._last_area):
+            if tid not in alive:
+                del self._last_area[tid]
+        return _boxes_from_rows(out)
+
+    def _start_template(self, tid, gray, bg, blobs, bi, center, forward, length, width) -> _Template | None:
+        """Cut a template for ``tid`` at a coarse pose; None when the blob is too small."""
+        L, Wd = float(length), float(width)
+        if L < 4 or Wd < 3:
+            return None
+        m = self.margin_px
+        w = int(np.ceil(L)) + 2 * m
+        h = int(np.ceil(Wd)) + 2 * m
+        w += (w + 1) % 2  # odd sizes: the centre is a pixel centre
+        h += (h + 1) % 2
+        a = float(_angle_of(forward))
+        body = BodyGeometry(np.zeros(2), 0.0, L, Wd, 0)
+        probe = _Template(np.zeros((h, w), np.float32), np.ones((h, w), bool), body, ())
+        A = probe.affine(center, a)
+        chip = cv2.warpAffine(gray, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        fg = self._foreground_in(blobs, bi, A, (h, w), gray, bg) >= 0.5
+        if fg.sum() < 20:
+            return None
+        g = abs(self.mask_grow_px)
+        if g:
+            op = cv2.dilate if self.mask_grow_px > 0 else cv2.erode
+            fg = op(fg.astype(np.uint8), np.ones((2 * g + 1, 2 * g + 1), np.uint8)).astype(bool)
+        tpl = _Template(chip, fg, body, self.sigmas)
+        self._templates[int(tid)] = tpl
+        self._last_area.pop(int(tid), None)
+        return tpl
+
+    def rotate_template(self, track_id: int) -> None:
+        """The tracker turned this track's front around: turn its template with it."""
+        tpl = self._templates.get(int(track_id))
+        if tpl is not None:
+            tpl.rotate_half_turn()
+        body = self._bodies.get(int(track_id))
+        if body is not None:
+            self._bodies[int(track_id)] = BodyGeometry(-body.offset_px, body.angle_rad, body.length_px, body.width_px, body.frames)
+
+    def body_of(self, track_id: int) -> BodyGeometry | None:
+        """The body inside the track's template frame, from every confident frame so far (None: no template)."""
+        tid = int(track_id)
+        tpl = self._templates.get(tid)
+        if tpl is not None:
+            return self._estimate_body(tpl)
+        return self._bodies.get(tid)
+
+    # -- internals ------------------------------------------------------------
+
+    def _retire(self, tid: int) -> None:
+        tpl = self._templates.pop(tid)
+        self._bodies[tid] = self._estimate_body(tpl)
+
+    def _align(self, gray, tpl: _Template, center, angle, valid_mask):
+        """Inverse-compositional LK over (u, v, angle). Returns (center, angle, ncc, inlier fraction, truncated)."""
+        H, W = gray.shape
+        c = np.array(center, dtype=np.float64)
+        a = float(angle)
+        for lev in tpl.levels:
+            for _ in range(self.max_iterations):
+                A = tpl.affine(c, a)
+                warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                        borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+                if lev.sigma > 0:
+                    warped = cv2.GaussianBlur(warped, (0, 0), lev.sigma)
+                rr, cc = np.nonzero(tpl.mask)
+                vals = warped[rr, cc].astype(np.float64)
+                ok = self._inside(A, tpl, rr, cc, (H, W), valid_mask)
+                if ok.sum() < 0.25 * ok.size:
+                    return None
+                mu, sd = vals[ok].mean(), vals[ok].std() + 1e-6
+                e = (vals - mu) / sd - lev.tn
+                ae = np.abs(e)
+                wts = np.where(ae <= self.huber, 1.0, self.huber / np.maximum(ae, 1e-12)) * ok
+                sdw = lev.sd * wts[:, None]
+                Hm = sdw.T @ lev.sd
+                try:
+                    dp = np.linalg.solve(Hm, sdw.T @ e)
+                except np.linalg.LinAlgError:
+                    return None
+                a = a - dp[2]
+                ca, sa = np.cos(a), np.sin(a)
+                c = c - np.array([ca * dp[0] - sa * dp[1], sa * dp[0] + ca * dp[1]])
+                radius = 0.5 * max(tpl.w, tpl.h)
+                if abs(dp[0]) + abs(dp[1]) + abs(dp[2]) * radius < 2e-3:
+                    break
+                if not np.all(np.isfinite(c)):
+                    return None
+        A = tpl.affine(c, a)
+        warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+        rr, cc = np.nonzero(tpl.mask)
+        ok = self._inside(A, tpl, rr, cc, (H, W), valid_mask)
+        if ok.sum() < 0.25 * ok.size:
+            return None
+        x = warped[rr, cc][ok].astype(np.float64)
+        t = tpl.chip[rr, cc][ok].astype(np.float64)
+        x = (x - x.mean()) / (x.std() + 1e-6)
+        t = (t - t.mean()) / (t.std() + 1e-6)
+        ncc = float(np.mean(x * t))
+        inliers = float(np.mean(np.abs(x - t) <= 2.0 * self.huber) * ok.mean())
+        truncated = bool(ok.mean() < 0.999)
+        return c, a, max(0.0, min(1.0, ncc)), inliers, truncated
+
+    @staticmethod
+    def _inside(A, tpl, rr, cc, shape, valid_mask) -> np.ndarray:
+        H, W = shape
+        u = A[0, 0] * cc + A[0, 1] * rr + A[0, 2]
+        v = A[1, 0] * cc + A[1, 1] * rr + A[1, 2]
+        ok = (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+        if valid_mask is not None:
+            ui = np.clip(np.rint(u).astype(int), 0, W - 1)
+            vi = np.clip(np.rint(v).astype(int), 0, H - 1)
+            ok &= valid_mask[vi, ui]
+        return ok
+
+    def _foreground_in(self, blobs: Blobs, bi: int, A: np.ndarray, shape, gray, bg) -> np.ndarray:
+        """Blob ``bi``'s mask (shadow removed when a background is known) in template pixels, float in [0, 1]."""
+        h, w = shape
+        u0, v0 = blobs.boxes_xyxy[bi, :2]
+        # template (c, r) -> blob-mask pixel (u - u0, v - v0)
+        Am = A.copy()
+        Am[:, 2] -= [u0, v0]
+        fg = cv2.warpAffine(blobs.masks[bi].astype(np.float32), Am, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
+        if bg is not None:
+            img = cv2.warpAffine(gray, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+            back = cv2.warpAffine(bg, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+            fg = fg * ~_shadow_pixels(img, back, self.shadow_ratio)
+        return fg
+
+    def _learn(self, tid, tpl: _Template, gray, bg, c, a, blobs, bi, priors, k) -> None:
+        A = tpl.affine(c, a)
+        if tpl.count < self.template_frames:
+            chip = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                  borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+            tpl.add_appearance(chip)
+        if bi < 0 or _blob_shared(blobs, bi, priors, k):
+            return
+        if bool(blobs.touches_edge[bi]):
+            return
+        tpl.fg_sum += self._foreground_in(blobs, bi, A, (tpl.h, tpl.w), gray, bg)
+        tpl.fg_count += 1
+
+    def _estimate_body(self, tpl: _Template) -> BodyGeometry:
+        if tpl.fg_count < 1:
+            return tpl.coarse
+        body = body_from_coverage(tpl.fg_sum / tpl.fg_count)
+        if body is None:
+            return tpl.coarse
+        return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
+
+
+def body_from_coverage(coverage: np.ndarray) -> BodyGeometry | None:
+    """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
+
+    Args:
+        coverage: ``(h, w)`` float in [0, 1], the fraction of frames each pixel was foreground.
+
+    Returns:
+        BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
+        ``angle_rad`` its axis relative to the columns, and its length / width, or None
+        when nothing is covered. The axis comes from the second moments of the map;
+        the edges are the 0.5 crossings of the map's mean profiles along and across
+        that axis, over the central half of the body (rounded corners and mirrors left out).
+    """
+    cov = np.clip(np.asarray(coverage, dtype=np.float64), 0.0, 1.0)
+    if cov.ndim != 2:
+        raise ValueError(f"coverage: expected a 2-D map, got shape {cov.shape}")
+    core = cov >= 0.5
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(core.astype(np.uint8), connectivity=4)
+    if n < 2:
+        return None
+    keep = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    support = cv2.dilate(keep.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    m = np.where(support, cov, 0.0)
+    total = m.sum()
+    if total <= 0:
+        return None
+    rr, cc = np.indices(m.shape)
+    mc, mr = (m * cc).sum() / total, (m * rr).sum() / total
+    mu20 = (m * (cc - mc) ** 2).sum() / total
+    mu02 = (m * (rr - mr) ** 2).sum() / total
+    mu11 = (m * (cc - mc) * (rr - mr)).sum() / total
+    angle = 0.5 * np.arctan2(2.0 * mu11, mu20 - mu02)
+    if abs(angle) > np.pi / 4:  # the long axis is the template's x axis up to a small turn
+        angle -= np.sign(angle) * np.pi / 2
+    # resample the map on axis-aligned lines through the centroid
+    h, w = m.shape
+    ca, sa = np.cos(angle), np.sin(angle)
+    half_l, half_w = 0.5 * w + 2, 0.5 * h + 2
+    xs = np.arange(-half_l, half_l + 0.25, 0.25)
+    ys = np.arange(-half_w, half_w + 0.25, 0.25)
+    X, Y = np.meshgrid(xs, ys)
+    mapx = (mc + ca * X - sa * Y).astype(np.float32)
+    mapy = (mr + sa * X + ca * Y).astype(np.float32)
+    aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    rows_on = aligned.max(axis=1) >= 0.5
+    cols_on = aligned.max(axis=0) >= 0.5
+    if rows_on.sum() < 2 or cols_on.sum() < 2:
+        return None
+    yr = ys[rows_on]
+    xr = xs[cols_on]
+    # central half across for the length profile, central half along for the width profile
+    ysel = np.abs(ys - 0.5 * (yr[0] + yr[-1])) <= 0.25 * (yr[-1] - yr[0])
+    xsel = np.abs(xs - 0.5 * (xr[0] + xr[-1])) <= 0.25 * (xr[-1] - xr[0])
+    x0, x1 = _crossings(xs, aligned[ysel].mean(axis=0))
+    y0, y1 = _crossings(ys, aligned[:, xsel].mean(axis=1))
+    if not (x1 > x0 and y1 > y0):
+        return None
+    xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    centre = np.array([mc + ca * xm - sa * ym, mr + sa * xm + ca * ym])
+    return BodyGeometry(centre, float(angle), float(x1 - x0), float(y1 - y0), 0)
+
+
+def _crossings(t: np.ndarray, profile: np.ndarray) -> tuple[float, float]:
+    """First and last 0.5 crossings of a 0 -> 1 -> 0 profile, linearly interpolated."""
+    above = profile >= 0.5
+    idx = np.flatnonzero(above)
+    if idx.size == 0:
+        return 0.0, 0.0
+    i0, i1 = idx[0], idx[-1]
+
+    def cross(a: int, b: int) -> float:
+        pa, pb = profile[a], profile[b]
+        if pb == pa:
+            return float(t[b])
+        return float(t[a] + (0.5 - pa) / (pb - pa) * (t[b] - t[a]))
+
+    lo = cross(i0 - 1, i0) if i0 > 0 else float(t[0])
+    hi = cross(i1, i1 + 1) if i1 + 1 < t.size else float(t[-1])
+    return lo, hi
+
+
+def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float]) -> np.ndarray:
+    """Cast shadow: darker than the background by a bounded ratio, with the background's texture kept.
+
+    Texture is compared as the local NCC (7x7) of image and background; a vehicle
+    replaces the road texture, a shadow only dims it.
+    """
+    lo, hi = ratio
+    r = img / np.maximum(back, 1.0)
+    dim = (r >= lo) & (r <= hi)
+    k = (7, 7)
+    mi, mb = cv2.blur(img, k), cv2.blur(back, k)
+    cov = cv2.blur(img * back, k) - mi * mb
+    vi = cv2.blur(img * img, k) - mi * mi
+    vb = cv2.blur(back * back, k) - mb * mb
+    ncc = cov / np.sqrt(np.maximum(vi * vb, 1e-6))
+    textured = vb > 4.0
+    return dim & ((ncc > 0.6) | ~textured)
+
+
+def _nearest_blob(coarse: OrientedBoxes, c0: np.ndarray, gate: float, taken: np.ndarray) -> int:
+    if len(coarse) == 0:
+        return -1
+    d = np.linalg.norm(coarse.center_px - c0, axis=1)
+    d[taken] = np.inf
+    i = int(np.argmin(d))
+    return i if d[i] <= gate else -1
+
+
+def _blob_label_lookup(blobs: Blobs, shape):
+    def lookup(c: np.ndarray) -> int:
+        u, v = c
+        for i in range(len(blobs)):
+            u0, v0, u1, v1 = blobs.boxes_xyxy[i]
+            if u0 <= u < u1 and v0 <= v < v1:
+                m = blobs.masks[i]
+                r, col = int(v - v0), int(u - u0)
+                if 0 <= r < m.shape[0] and 0 <= col < m.shape[1] and m[r, col]:
+                    return i
+        best, bi = np.inf, -1
+        for i in range(len(blobs)):
+            d = np.linalg.norm(blobs.centroid_px[i] - c)
+            u0, v0, u1, v1 = blobs.boxes_xyxy[i]
+            if u0 - 2 <= u <= u1 + 2 and v0 - 2 <= v <= v1 + 2 and d < best:
+                best, bi = d, i
+        return bi
+
+    return lookup
+
+
+def _blob_shared(blobs: Blobs, bi: int, priors, k: int) -> bool:
+    """Whether another prior's predicted centre lies in blob ``bi``'s box (the blob holds two vehicles)."""
+    if priors is None:
+        return False
+    u0, v0, u1, v1 = blobs.boxes_xyxy[bi]
+    for j in range(len(priors.track_id)):
+        if j == k:
+            continue
+        u, v = priors.center_px[j]
+        if u0 <= u < u1 and v0 <= v < v1:
+            return True
+    return False
+
+
+def _covered_fraction(blobs: Blobs, i: int, rows: list[tuple]) -> float:
+    """Fraction of blob ``i``'s pixels inside the union of the boxes in ``rows``."""
+    m = blobs.masks[i]
+    vv, uu = np.nonzero(m)
+    if uu.size == 0 or not rows:
+        return 0.0
+    u = uu + blobs.boxes_xyxy[i, 0]
+    v = vv + blobs.boxes_xyxy[i, 1]
+    inside = np.zeros(u.size, bool)
+    for c, f, L, Wd, *_ in rows:
+        du, dv = u - c[0], v - c[1]
+        along = du * f[0] + dv * f[1]
+        across = -du * f[1] + dv * f[0]
+        inside |= (np.abs(along) <= L / 2 + 2) & (np.abs(across) <= Wd / 2 + 2)
+    return float(inside.mean())
+
+
+def _boxes_from_rows(rows: list[tuple]) -> OrientedBoxes:
+    n = len(rows)
+    if n == 0:
+        z = np.zeros(0)
+        return OrientedBoxes(np.zeros((0, 2)), np.zeros((0, 2)), z, z, z, np.zeros(0, bool), np.zeros(0, bool), np.zeros(0, int))
+    cols = list(zip(*rows))
+    return OrientedBoxes(
+        center_px=np.asarray(cols[0], dtype=np.float64).reshape(n, 2),
+        forward_px=np.asarray(cols[1], dtype=np.float64).reshape(n, 2),
+        length_px=np.asarray(cols[2], dtype=np.float64),
+        width_px=np.asarray(cols[3], dtype=np.float64),
+        score=np.asarray(cols[4], dtype=np.float64),
+        truncated=np.asarray(cols[5], dtype=bool),
+        occluded=np.asarray(cols[6], dtype=bool),
+        blob_index=np.asarray(cols[7], dtype=int),
+    )
