@@ -35,6 +35,7 @@ __all__ = [
     "instances_from_coco",
     "instances_from_results",
     "evaluate_coco",
+    "errors_3d",
 ]
 
 COCO_STATS = ("AP", "AP50", "AP75", "APs", "APm", "APl", "AR1", "AR10", "AR100", "ARs", "ARm", "ARl")
@@ -290,6 +291,13 @@ class Evaluator:
         else:
             self._pair_iou = np.zeros(0)
 
+    @property
+    def truth_ignored(self) -> np.ndarray:
+        """``(n_truth,)`` bool: truth that is crowd, flagged ignore, or outside the evaluated images/categories."""
+        kept = np.zeros(len(self._truth), dtype=bool)
+        kept[self._gt_idx] = True
+        return self._truth.iscrowd | self._truth.ignore | ~kept
+
     def evaluate(self, ignore: np.ndarray | None = None) -> EvalResult:
         """Match and accumulate.
 
@@ -505,3 +513,77 @@ def evaluate_coco(coco: dict, results: Sequence[dict] | Instances, params: EvalP
     img_ids = [im["id"] for im in coco.get("images", [])]
     cat_ids = [c["id"] for c in coco.get("categories", [])]
     return Evaluator(truth, dets, img_ids, cat_ids, params).evaluate()
+
+
+def errors_3d(
+    truth_image: np.ndarray,
+    truth_category: np.ndarray,
+    truth_center_m: np.ndarray,
+    truth_size_lwh_m: np.ndarray,
+    truth_yaw_rad: np.ndarray,
+    det_image: np.ndarray,
+    det_category: np.ndarray,
+    det_score: np.ndarray,
+    det_center_m: np.ndarray,
+    det_size_lwh_m: np.ndarray,
+    det_yaw_rad: np.ndarray,
+    distance_threshold_m: float = 2.0,
+) -> dict[str, float]:
+    """nuScenes-style true-positive errors of 3D boxes in the camera frame.
+
+    Detections are taken by decreasing score and matched to the nearest
+    unmatched truth of the same image and category whose bird's-eye centre
+    distance (camera x and z, metres; y is down) is below the threshold, as the
+    nuScenes detection benchmark matches. Over the matched pairs:
+
+    - ATE: mean bird's-eye centre distance, metres;
+    - ASE: mean 1 - IoU of the two boxes once centred and aligned (sizes only);
+    - AOE: mean absolute yaw difference wrapped to [0, pi], radians.
+
+    Args:
+        truth_*: ``(n,)`` ids, ``(n, 3)`` centres (camera frame, metres), ``(n, 3)``
+            length/width/height (metres), ``(n,)`` yaw about the camera y axis.
+        det_*: the same for detections, plus ``(m,)`` scores.
+
+    Returns:
+        ``{"ATE": m, "ASE": ..., "AOE": rad, "n_matched": k, "n_truth": n, "n_detections": m}``;
+        the errors are NaN when nothing matched.
+    """
+    tc = np.asarray(truth_center_m, np.float64).reshape(-1, 3)
+    dc = np.asarray(det_center_m, np.float64).reshape(-1, 3)
+    ts = np.asarray(truth_size_lwh_m, np.float64).reshape(-1, 3)
+    ds = np.asarray(det_size_lwh_m, np.float64).reshape(-1, 3)
+    ty = np.asarray(truth_yaw_rad, np.float64).reshape(-1)
+    dy = np.asarray(det_yaw_rad, np.float64).reshape(-1)
+    ti = np.asarray(truth_image).reshape(-1)
+    tk = np.asarray(truth_category).reshape(-1)
+    di = np.asarray(det_image).reshape(-1)
+    dk = np.asarray(det_category).reshape(-1)
+    valid_t = np.isfinite(tc).all(1) & np.isfinite(ts).all(1) & np.isfinite(ty)
+    groups: dict[tuple[int, int], np.ndarray] = {}
+    for key in set(zip(ti[valid_t].tolist(), tk[valid_t].tolist())):
+        groups[key] = np.nonzero(valid_t & (ti == key[0]) & (tk == key[1]))[0]
+    used = np.zeros(tc.shape[0], dtype=bool)
+    pairs = []
+    for d in np.argsort(-np.asarray(det_score, np.float64), kind="stable"):
+        cand = groups.get((int(di[d]), int(dk[d])))
+        if cand is None:
+            continue
+        cand = cand[~used[cand]]
+        if cand.shape[0] == 0:
+            continue
+        dist = np.hypot(tc[cand, 0] - dc[d, 0], tc[cand, 2] - dc[d, 2])
+        j = int(np.argmin(dist))
+        if dist[j] < distance_threshold_m:
+            used[cand[j]] = True
+            pairs.append((d, cand[j]))
+    out = {"n_matched": len(pairs), "n_truth": int(valid_t.sum()), "n_detections": int(dc.shape[0])}
+    if not pairs:
+        return {"ATE": float("nan"), "ASE": float("nan"), "AOE": float("nan"), **out}
+    d_idx, t_idx = np.array(pairs).T
+    ate = np.hypot(tc[t_idx, 0] - dc[d_idx, 0], tc[t_idx, 2] - dc[d_idx, 2])
+    inter = np.prod(np.minimum(ts[t_idx], ds[d_idx]), axis=1)
+    union = np.prod(ts[t_idx], axis=1) + np.prod(ds[d_idx], axis=1) - inter
+    ase = 1.0 - inter / np.maximum(union, 1e-12)
+    diff = np.abs((dy[d_idx] - ty[t_idx] + np.pi) % (2 * np.pi) - np.pi)
+    return {"ATE": float(ate.mean()), "ASE": float(ase.mean()), "AOE": float(diff.mean()), **out}
