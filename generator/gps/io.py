@@ -275,7 +275,8 @@ def _nmea_time(value: str) -> float:
 def _nmea_date(value: str) -> float:
     if len(value) != 6:
         raise ValueError(f"date {value!r} is not ddmmyy")
-    d = datetime(2000 + int(value[4:6]), int(value[2:4]), int(value[0:2]), tzinfo=timezone.utc)
+    yy = int(value[4:6])
+    d = datetime(yy + (1900 if yy >= 80 else 2000), int(value[2:4]), int(value[0:2]), tzinfo=timezone.utc)
     return d.timestamp()
 
 
