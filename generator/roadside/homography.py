@@ -130,14 +130,16 @@ def _refine_lm(H: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     Ts, Td = _normalising_transform(src), _normalising_transform(dst)
     sn, dn = apply_homography(Ts, src), apply_homography(Td, dst)
     Hn = Td @ H @ np.linalg.inv(Ts)
-    Hn = Hn / np.linalg.norm(Hn)
+    if abs(Hn[2, 2]) < 1e-6 * np.linalg.norm(Hn):
+        return H  # h33 ~ 0 in normalised coordinates: keep the linear solution
+    Hn = Hn / Hn[2, 2]
 
     def resid(h: np.ndarray) -> np.ndarray:
-        return (apply_homography(h.reshape(3, 3), sn) - dn).ravel()
+        return (apply_homography(np.append(h, 1.0).reshape(3, 3), sn) - dn).ravel()
 
-    # 9 parameters with the scale left free: LM copes with the gauge freedom.
-    sol = least_squares(resid, Hn.ravel(), method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=2000)
-    Hr = np.linalg.inv(Td) @ sol.x.reshape(3, 3) @ Ts
+    # Normalised coordinates keep h33 away from 0, so fixing it removes the scale gauge.
+    sol = least_squares(resid, Hn.ravel()[:8], method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
+    Hr = np.linalg.inv(Td) @ np.append(sol.x, 1.0).reshape(3, 3) @ Ts
     return Hr / Hr[2, 2] if abs(Hr[2, 2]) > 1e-12 else Hr
 
 
@@ -145,7 +147,7 @@ def _check_singular(H: np.ndarray, src: np.ndarray, dst: np.ndarray, rows: np.nd
     Ts, Td = _normalising_transform(src[rows]), _normalising_transform(dst[rows])
     Hn = Td @ H @ np.linalg.inv(Ts)
     sv = np.linalg.svd(Hn, compute_uv=False)
-    if not np.all(np.isfinite(sv)) or sv[2] <= 1e-8 * sv[0]:
+    if not np.all(np.isfinite(sv)) or sv[2] <= 1e-4 * sv[0]:
         raise CorrespondenceError(
             f"{source}: the homography fitted on rows {rows.tolist()} is near-singular "
             f"(singular values {sv.tolist()}); the points may lie close to a line in one view"

@@ -1,0 +1,67 @@
+"""``truebox calibrate SPEC [--out DIR]``: fit the roadside camera and show how well the points agree."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("spec", type=Path, help="capture spec (YAML or JSON) with ground and roadside sections")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: next to the spec, roadside/)")
+    parser.add_argument("--threshold-px", type=float, default=4.0, help="RANSAC inlier threshold, undistorted pixels")
+    parser.add_argument("--magnify", type=float, default=10.0, help="residual vector magnification in the figure")
+    parser.add_argument("--no-figure", action="store_true", help="skip the calibration figure")
+
+
+def format_report(calib) -> str:
+    """Human-readable residual table and camera pose."""
+    a = calib.angles
+    lines = ["row  residual_px  loo_px  pose_px  inlier"]
+    for i in range(calib.residuals.shape[0]):
+        loo = calib.loo_px[i]
+        lines.append(
+            f"{i:3d}  {calib.residuals[i]:11.3f}  {loo:6.2f}  {calib.pose_residuals_px[i]:7.3f}  {'yes' if calib.inliers[i] else 'NO'}"
+        )
+    inl = calib.inliers
+    lines += [
+        f"inliers {int(inl.sum())}/{inl.size}, outliers {np.flatnonzero(~inl).tolist()}",
+        f"RMS residual {np.sqrt(np.mean(calib.residuals[inl] ** 2)):.3f} px, RMS leave-one-out {np.sqrt(np.nanmean(calib.loo_px[inl] ** 2)):.3f} px",
+        f"condition number (normalised DLT) {calib.condition_number:.3g}",
+        f"camera centre [{a.center_m[0]:.2f}, {a.center_m[1]:.2f}, {a.center_m[2]:.2f}] m, height {a.height_m:.2f} m",
+        f"pitch {np.degrees(a.pitch_rad):.2f} deg (down), yaw {np.degrees(a.yaw_rad):.2f} deg (CCW from east), roll {np.degrees(a.roll_rad):.2f} deg",
+        f"focal fx {calib.K[0, 0]:.1f} px; from the homography alone {calib.focal_from_h_px:.1f} px",
+    ]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from truebox.generator.roadside.calibration import calibrate
+    from truebox.generator.spec import load_spec
+
+    try:
+        spec = load_spec(args.spec)
+        calib = calibrate(spec, threshold_px=args.threshold_px)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    out = args.out or spec.root / "roadside"
+    print(format_report(calib))
+    path = calib.save(out / "calibration.json")
+    print(f"wrote {path}")
+    if not args.no_figure:
+        from truebox.generator.roadside.figures import plot_calibration, read_first_frame
+
+        plate_img = None
+        if spec.drone is not None and spec.drone.background is not None:
+            import cv2
+
+            bgr = cv2.imread(str(spec.drone.background), cv2.IMREAD_COLOR)
+            plate_img = None if bgr is None else bgr[..., ::-1]
+        road_img = read_first_frame(spec.roadside.video)
+        fig = plot_calibration(calib, out / "calibration.png", plate_image=plate_img, road_image=road_img, magnify=args.magnify)
+        print(f"wrote {fig}")
+    return 0

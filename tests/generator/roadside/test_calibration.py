@@ -1,0 +1,105 @@
+import cv2
+import numpy as np
+import pytest
+
+from truebox.generator.geometry import apply_homography
+from truebox.generator.roadside.calibration import CalibrationError, RoadsideCalibration, calibrate, calibrate_points
+from truebox.generator.roadside.homography import CorrespondenceError
+from truebox.generator.roadside.lens import LensModel
+from truebox.generator.spec import parse_spec
+
+from ._camera import DIST, H_GROUND_FROM_PLATE, K, PX_PER_M, R_TRUE, SIZE, T_TRUE, ground_points
+
+
+def _correspondences(rng, n=13, noise=1.0, misclick=(5, 30.0)):
+    g = ground_points(rng, n)
+    plate = apply_homography(np.linalg.inv(H_GROUND_FROM_PLATE), g)
+    raw, _ = cv2.projectPoints(np.column_stack([g, np.zeros(n)]), cv2.Rodrigues(R_TRUE)[0], T_TRUE, K, DIST)
+    raw = raw[:, 0] + rng.normal(0, noise, (n, 2))
+    if misclick is not None:
+        i, d = misclick
+        raw[i] += [d * 0.8, d * 0.6]
+    return np.column_stack([plate, raw])
+
+
+def _spec(tmp_path, corr):
+    raw = {
+        "name": "t",
+        "drone": {"video": "d.mp4", "background": "median"},
+        "ground": {"px_per_m": PX_PER_M, "origin_px": [1000.0, 1000.0]},
+        "roadside": {
+            "video": "r.mp4", "image_size": list(SIZE),
+            "intrinsics": {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]},
+            "distortion": DIST.tolist(), "correspondences": corr.tolist(), "time_offset_s": 0.25,
+        },
+    }  # fmt: skip
+    return parse_spec(raw, tmp_path / "capture.json", check_files=False)
+
+
+def _box_points():
+    """Cuboid corners of a few vehicles across the view, ground frame."""
+    pts = []
+    for x, y in ((-6, 2), (0, 10), (5, 20), (-3, -4)):
+        for dz in (0.0, 1.5):
+            pts += [[x - 2.3, y - 0.9, dz], [x + 2.3, y - 0.9, dz], [x + 2.3, y + 0.9, dz], [x - 2.3, y + 0.9, dz]]
+    return np.array(pts)
+
+
+def test_calibrate_spec_recovers_the_camera(tmp_path):
+    rng = np.random.default_rng(11)
+    spec = _spec(tmp_path, _correspondences(rng))
+    calib = calibrate(spec)
+    assert calib.inliers.sum() == 12 and not calib.inliers[5]
+    assert calib.time_offset_s == 0.25
+    a = calib.angles
+    assert a.height_m == pytest.approx(8.0, abs=0.2)
+    assert np.degrees(a.pitch_rad) == pytest.approx(18.0, abs=0.5)
+    assert calib.focal_from_h_px == pytest.approx(1000.0, rel=0.1)
+    pts = _box_points()
+    ref, _ = cv2.projectPoints(pts, cv2.Rodrigues(R_TRUE)[0], T_TRUE, K, DIST)
+    got = calib.lens.project(calib.ground_to_camera(pts))
+    rmse = np.sqrt(np.mean(np.sum((got - ref[:, 0]) ** 2, axis=1)))
+    assert rmse < 1.5
+
+
+def test_save_and_load(tmp_path):
+    calib = calibrate(_spec(tmp_path, _correspondences(np.random.default_rng(12))))
+    path = calib.save(tmp_path / "out" / "calibration.json")
+    back = RoadsideCalibration.load(path)
+    np.testing.assert_allclose(back.R, calib.R)
+    np.testing.assert_array_equal(back.inliers, calib.inliers)
+    assert back.image_size == SIZE and not list((tmp_path / "out").glob(".*"))
+
+
+def test_load_rejects_other_files(tmp_path):
+    p = tmp_path / "x.json"
+    p.write_text('{"K": 1}')
+    with pytest.raises(CalibrationError, match="x.json: not a roadside calibration file"):
+        RoadsideCalibration.load(p)
+
+
+def test_robust_calibration_beats_the_plain_dlt():
+    rng = np.random.default_rng(13)
+    corr = _correspondences(rng)
+    lens = LensModel(K, DIST)
+    robust = calibrate_points(corr, H_GROUND_FROM_PLATE, lens, SIZE)
+    plain = calibrate_points(corr, H_GROUND_FROM_PLATE, lens, SIZE, ransac=False, refine=False, pnp=False)
+    assert np.flatnonzero(~robust.inliers).tolist() == [5] and plain.inliers.all()
+    pts = _box_points()
+    ref, _ = cv2.projectPoints(pts, cv2.Rodrigues(R_TRUE)[0], T_TRUE, K, DIST)
+    err = [np.sqrt(np.mean(np.sum((c.lens.project(c.ground_to_camera(pts)) - ref[:, 0]) ** 2, 1))) for c in (robust, plain)]
+    assert err[0] < err[1]
+
+
+def test_roadside_point_outside_the_image():
+    corr = _correspondences(np.random.default_rng(14), misclick=None)
+    corr[7, 2] = 1400.0
+    with pytest.raises(CorrespondenceError, match=r"roadside.correspondences: destination points outside the 1280x720 image at rows \[7\]"):
+        calibrate_points(corr, H_GROUND_FROM_PLATE, LensModel(K, DIST), SIZE)
+
+
+def test_spec_without_roadside(tmp_path):
+    raw = {"name": "t", "drone": {"video": "d.mp4", "background": "median"}, "ground": {"px_per_m": 20.0}}
+    spec = parse_spec(raw, tmp_path / "c.json", check_files=False)
+    with pytest.raises(CalibrationError, match="has no roadside section"):
+        calibrate(spec)

@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+
+from truebox.generator.roadside.lens import LensModel
+from truebox.generator.roadside.pose import PoseError, camera_angles, focal_from_homography, pose_from_homography, refine_pose
+
+from ._camera import DIST, K, R_TRUE, T_TRUE, ground_points, look_at
+
+
+def _H(R, t, K=K):
+    return K @ np.column_stack([R[:, 0], R[:, 1], t])
+
+
+def test_pose_from_exact_homography():
+    H = _H(R_TRUE, T_TRUE) * -3.7  # any scale and sign
+    R, t = pose_from_homography(H, K)
+    np.testing.assert_allclose(R, R_TRUE, atol=1e-10)
+    np.testing.assert_allclose(t, T_TRUE, atol=1e-9)
+
+
+def test_camera_angles():
+    R, t = look_at(np.array([3.0, -20.0, 6.5]), np.radians(80.0), np.radians(15.0), np.radians(2.0))
+    a = camera_angles(R, t)
+    assert a.height_m == pytest.approx(6.5)
+    assert np.degrees(a.pitch_rad) == pytest.approx(15.0)
+    assert np.degrees(a.yaw_rad) == pytest.approx(80.0)
+    assert np.degrees(a.roll_rad) == pytest.approx(2.0)
+
+
+def test_focal_from_homography():
+    for f in (700.0, 1400.0):
+        Kf = np.array([[f, 0, 640], [0, f, 360], [0, 0, 1.0]])
+        assert focal_from_homography(_H(R_TRUE, T_TRUE, Kf), (640, 360)) == pytest.approx(f, rel=1e-9)
+
+
+def test_focal_not_observable_for_a_fronto_parallel_plane():
+    R, t = look_at(np.array([0.0, 0.0, 30.0]), 0.0, np.pi / 2)  # looking straight down
+    with pytest.raises(PoseError, match="not observable"):
+        focal_from_homography(_H(R, t), (640, 360))
+
+
+def test_mirrored_ground_frame_is_rejected():
+    flip = np.diag([1.0, -1.0, 1.0])  # ground Y pointing south
+    with pytest.raises(PoseError, match="mirrored"):
+        pose_from_homography(_H(R_TRUE, T_TRUE) @ flip, K)
+
+
+def test_pnp_refinement_reduces_pose_error():
+    rng = np.random.default_rng(0)
+    lens = LensModel(K, DIST)
+    g = ground_points(rng, 13)
+    cam = np.column_stack([g, np.zeros(13)]) @ R_TRUE.T + T_TRUE
+    raw = lens.project(cam) + rng.normal(0, 1.0, (13, 2))
+    # Start from a perturbed pose; PnP on the noisy raw points must land near the truth.
+    R0, t0 = look_at(np.array([0.5, -24.0, 8.6]), np.pi / 2 + 0.02, np.radians(19.5))
+    R, t = refine_pose(R0, t0, g, raw, lens)
+    centre = -R.T @ t
+    assert np.linalg.norm(centre - np.array([0.0, -25.0, 8.0])) < 0.3
+    assert np.degrees(np.arccos(np.clip((np.trace(R.T @ R_TRUE) - 1) / 2, -1, 1))) < 0.3
