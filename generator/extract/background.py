@@ -1,0 +1,141 @@
+"""BackgroundModel: the empty road on the plate grid, and illumination normalisation.
+
+The background is either the given plate (parked vehicles stay in it) or the
+per-pixel temporal median of registered frames sampled across the capture, which
+needs no clean frame: a vehicle covers any one road pixel in fewer than half of
+the samples. :func:`local_gain` estimates the slowly varying illumination ratio
+between a frame and the background (sun, moving cloud shadow) with a median filter
+wider than any vehicle, so vehicles do not bias it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from truebox.generator.extract.stabilize import valid_mask_for, warp_to_plate
+from truebox.generator.extract.types import Frame, Registration
+
+__all__ = ["BackgroundModel", "local_gain"]
+
+
+@dataclass(frozen=True)
+class BackgroundModel:
+    """The background of a capture on the plate grid.
+
+    Attributes:
+        image: ``(Hp, Wp, 3)`` uint8 BGR background.
+        valid: ``(Hp, Wp)`` bool, pixels with a known background value.
+        source: ``"plate"`` or ``"median"``.
+        n_samples: frames the median was taken over (0 for a plate).
+    """
+
+    image: np.ndarray
+    valid: np.ndarray
+    source: str = "plate"
+    n_samples: int = 0
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) of the plate grid, pixels."""
+        return (int(self.image.shape[1]), int(self.image.shape[0]))
+
+    @classmethod
+    def from_plate(cls, plate_bgr: np.ndarray) -> "BackgroundModel":
+        """Use a background plate as is (``(Hp, Wp, 3)`` uint8 BGR, or grey, expanded to BGR)."""
+        img = np.asarray(plate_bgr)
+        if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4)):
+            raise ValueError(f"plate: expected a uint8 (H, W, 3) BGR image, got {img.dtype} {img.shape}")
+        if img.ndim == 2:
+            img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        elif img.shape[2] == 4:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+        return cls(image=np.ascontiguousarray(img), valid=np.ones(img.shape[:2], bool), source="plate")
+
+    @classmethod
+    def from_median(
+        cls,
+        frames_and_registrations_sample: Iterable[tuple[Frame, Registration]],
+        plate_size: tuple[int, int] | None = None,
+        min_samples: int = 5,
+        max_samples: int = 41,
+    ) -> "BackgroundModel":
+        """Per-pixel temporal median of registered frames, on the plate grid.
+
+        Args:
+            frames_and_registrations_sample: ``(Frame, Registration)`` pairs sampled over
+                the capture (spread in time, so that stopped vehicles are covered by
+                fewer than half the samples). Unregistered pairs are skipped.
+            plate_size: ``(width, height)`` of the plate grid (default: the first frame's).
+            min_samples: fewer registered frames than this is an error.
+            max_samples: at most this many are kept (memory: samples x plate size x 3 bytes).
+
+        Raises:
+            ValueError: fewer than ``min_samples`` registered frames.
+        """
+        stack: list[np.ndarray] = []
+        masks: list[np.ndarray] = []
+        for frame, reg in frames_and_registrations_sample:
+            if not reg.ok:
+                continue
+            img = np.asarray(frame.image)
+            if img.ndim == 2:
+                img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+            if plate_size is None:
+                plate_size = (img.shape[1], img.shape[0])
+            stack.append(warp_to_plate(img, reg, plate_size))
+            masks.append(valid_mask_for(reg, (img.shape[1], img.shape[0]), plate_size))
+            if len(stack) >= max_samples:
+                break
+        if len(stack) < min_samples:
+            raise ValueError(f"background median: only {len(stack)} registered frames in the sample, need at least {min_samples}")
+        w, h = plate_size
+        image = np.zeros((h, w, 3), np.uint8)
+        valid = np.zeros((h, w), bool)
+        # Row strips keep the sort's working memory small. Unknown samples sort last
+        # (255), so the lower median of the k known values is at index (k - 1) // 2.
+        step = max(1, (1 << 22) // max(1, w * len(stack)))
+        for v0 in range(0, h, step):
+            v1 = min(h, v0 + step)
+            block = np.stack([s[v0:v1] for s in stack])  # (n, rows, w, 3)
+            known = np.stack([m[v0:v1] for m in masks])  # (n, rows, w)
+            block[~known] = 255
+            block.sort(axis=0)
+            k = known.sum(axis=0)
+            idx = np.clip((k - 1) // 2, 0, None)
+            med = np.take_along_axis(block, idx[None, :, :, None].repeat(3, axis=3), axis=0)[0]
+            med[k == 0] = 0
+            image[v0:v1] = med
+            valid[v0:v1] = k > 0
+        return cls(image=image, valid=valid, source="median", n_samples=len(stack))
+
+
+def local_gain(frame: np.ndarray, background: np.ndarray, valid: np.ndarray, window_px: int) -> np.ndarray:
+    """Per-pixel, per-channel illumination ratio frame / background.
+
+    The log ratio is median filtered over a square of ``window_px`` (choose it wider
+    than twice any vehicle: a vehicle then covers less than half of every window and
+    does not move the median), which keeps the sharp edge of a cloud shadow.
+
+    Args:
+        frame: ``(h, w, 3)`` float32 or uint8 frame on the plate grid (any scale).
+        background: ``(h, w, 3)`` same grid.
+        valid: ``(h, w)`` bool, pixels to trust; others count as ratio 1.
+        window_px: median window side, pixels of this grid.
+
+    Returns:
+        ``(h, w, 3)`` float32 gain, so that ``frame / gain`` matches the background's lighting.
+    """
+    f = np.asarray(frame, np.float32)
+    b = np.asarray(background, np.float32)
+    if f.shape != b.shape or f.ndim != 3:
+        raise ValueError(f"frame and background: expected equal (h, w, 3) shapes, got {f.shape} and {b.shape}")
+    lr = np.log((f + 8.0) / (b + 8.0))
+    lr[~valid] = 0.0
+    code = np.clip(128.0 + 64.0 * lr, 0, 255).astype(np.uint8)
+    k = max(3, int(window_px) | 1)
+    med = cv2.medianBlur(code, k) if k <= 255 else code
+    return np.exp((med.astype(np.float32) - 128.0) / 64.0)

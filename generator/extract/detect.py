@@ -1,0 +1,315 @@
+"""MotionDetector: stabilised frame - background -> vehicle blobs in plate pixels.
+
+Per frame, on a downscaled copy of the plate grid (about ``work_px_per_m`` pixels
+per metre):
+
+1. the frame's illumination is normalised to the background's (:func:`local_gain`);
+2. the colour difference (largest channel) is thresholded with hysteresis at
+   multiples of the noise level, measured robustly on this frame (MAD);
+3. small closing and hole filling join a vehicle's parts; an opening with a disc a
+   little narrower than the narrowest vehicle removes pedestrians, bicycles, thin
+   shadows, swaying foliage edges, paint glints and compression noise, and parts of
+   a blob are restored only near what survived;
+4. connected components are measured in metres through the ground map and kept
+   when they could be a vehicle (area, length, width, fill of their oriented box);
+5. a blob whose outline has edges in the background but not in the frame is a
+   ghost: the plate shows an object that has left. Ghosts are never reported, and
+   one seen in ``ghost_frames`` consecutive frames is written into this detector's
+   copy of the background.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import cv2
+import numpy as np
+
+from truebox.generator.extract.background import BackgroundModel, local_gain
+from truebox.generator.extract.types import Blobs, Frame
+from truebox.generator.groundmap import GroundMap
+from truebox.generator.spec import VehicleClass
+
+__all__ = ["MotionDetector"]
+
+
+def _disc(diameter_px: float) -> np.ndarray:
+    d = max(1, int(round(diameter_px)))
+    if d <= 2:
+        return np.ones((d, d), np.uint8)
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+
+
+def _fill_holes(mask: np.ndarray) -> np.ndarray:
+    """uint8 0/1 mask with every hole (background not connected to the border) filled."""
+    h, w = mask.shape
+    pad = np.zeros((h + 2, w + 2), np.uint8)
+    pad[1:-1, 1:-1] = mask
+    flood = pad.copy()
+    ff = np.zeros((h + 4, w + 4), np.uint8)
+    cv2.floodFill(flood, ff, (0, 0), 2)
+    return ((flood[1:-1, 1:-1] != 2)).astype(np.uint8)
+
+
+class MotionDetector:
+    """Moving-vehicle blobs by background subtraction.
+
+    Args:
+        background: the capture's background.
+        ground_map: plate px <-> ground m.
+        classes: the spec's vehicle classes; the smallest sets the size filters.
+        roi: ``(x, y, w, h)`` plate pixels; nothing outside is detected.
+        work_px_per_m: resolution of the difference image (the plate is downscaled
+            to about this; never upscaled).
+        k_sigma: seed threshold, in robust noise standard deviations.
+        low_ratio: growing threshold as a fraction of the seed threshold.
+        min_diff: floor of the seed threshold, grey levels.
+        gain_window_m: median window of the illumination normalisation, metres.
+        core_fraction: the opening disc's diameter as a fraction of the narrowest
+            vehicle width.
+        min_fill: smallest blob area / area of its oriented bounding rectangle.
+        size_fraction: blobs must reach this fraction of the smallest vehicle's
+            length, width and area (halved for blobs cut by the frame edge).
+        ghost_ratio: a blob is a ghost when the mean edge strength along its
+            outline in the frame is below this fraction of that in the background.
+        ghost_frames: consecutive ghost sightings before the ghost is absorbed.
+    """
+
+    def __init__(
+        self,
+        background: BackgroundModel,
+        ground_map: GroundMap,
+        classes: Mapping[str, VehicleClass],
+        *,
+        roi: tuple[int, int, int, int] | None = None,
+        work_px_per_m: float = 8.0,
+        k_sigma: float = 6.0,
+        low_ratio: float = 0.5,
+        min_diff: float = 14.0,
+        gain_window_m: float = 9.0,
+        core_fraction: float = 0.55,
+        min_fill: float = 0.5,
+        size_fraction: float = 0.6,
+        ghost_ratio: float = 0.6,
+        ghost_frames: int = 3,
+    ):
+        if not classes:
+            raise ValueError("classes: expected at least one vehicle class")
+        self.background = background
+        self.ground_map = ground_map
+        self.roi = roi
+        wp, hp = background.size
+        self.plate_size = (wp, hp)
+        centre = np.array([[wp / 2.0, hp / 2.0]])
+        mpp = float(ground_map.metres_per_pixel(centre)[0])
+        if not np.isfinite(mpp) or mpp <= 0:
+            raise ValueError(f"ground map: metres per pixel at the plate centre is {mpp}; check ground.control_points")
+        self.plate_m_per_px = mpp
+        self.scale = min(1.0, work_px_per_m * mpp)
+        self.work_size = (max(8, int(round(wp * self.scale))), max(8, int(round(hp * self.scale))))
+        self._sx = self.work_size[0] / wp
+        self._sy = self.work_size[1] / hp
+        work_px_per_m = self.scale / mpp
+        self.min_length_m = min(c.min_length_m for c in classes.values())
+        self.min_width_m = min(c.min_width_m for c in classes.values())
+        self.max_length_m = max(c.max_length_m for c in classes.values())
+        self.k_sigma = float(k_sigma)
+        self.low_ratio = float(low_ratio)
+        self.min_diff = float(min_diff)
+        self.min_fill = float(min_fill)
+        self.size_fraction = float(size_fraction)
+        self.ghost_ratio = float(ghost_ratio)
+        self.ghost_frames = int(ghost_frames)
+        self._close = _disc(0.3 * work_px_per_m)
+        self._core = _disc(core_fraction * self.min_width_m * work_px_per_m)
+        self._core_r = int(np.ceil(core_fraction * self.min_width_m * work_px_per_m / 2.0)) + 1
+        self._restore = _disc(2 * self._core_r + 1)
+        self._gain_scale = min(1.0, 2.0 / work_px_per_m)  # gain estimated at about 2 px/m
+        self._gain_window = int(round(gain_window_m * work_px_per_m * self._gain_scale))
+        self._bg = cv2.resize(background.image, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        valid = background.valid.astype(np.uint8)
+        if roi is not None:
+            x, y, w, h = roi
+            r = np.zeros_like(valid)
+            r[max(0, y) : y + h, max(0, x) : x + w] = 1
+            valid &= r
+        self._static_valid = cv2.resize(valid, self.work_size, interpolation=cv2.INTER_NEAREST).astype(bool)
+        self._ghost_hist: list[tuple[np.ndarray, int]] = []  # (work mask, consecutive count)
+
+    # -- the verb ------------------------------------------------------------
+
+    def detect(self, plate_image: np.ndarray, frame: int | Frame, time_s: float, valid_mask: np.ndarray | None = None) -> Blobs:
+        """Blobs of moving vehicles in one stabilised frame.
+
+        Args:
+            plate_image: ``(Hp, Wp, 3)`` uint8 BGR, the frame warped onto the plate grid.
+            frame: its frame index (or the Frame).
+            time_s: its time, seconds.
+            valid_mask: ``(Hp, Wp)`` bool, plate pixels the frame covers (default all).
+
+        Returns:
+            Blobs in plate pixels, metres measured through the ground map.
+        """
+        index = frame.index if isinstance(frame, Frame) else int(frame)
+        img = np.asarray(plate_image)
+        if img.ndim == 2:
+            img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        if img.shape[:2] != (self.plate_size[1], self.plate_size[0]) or img.shape[2] != 3:
+            raise ValueError(
+                f"frame {index}: plate_image has shape {img.shape}, expected ({self.plate_size[1]}, {self.plate_size[0]}, 3)"
+            )
+        f = cv2.resize(img, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        valid = self._static_valid.copy()
+        if valid_mask is not None:
+            vm = np.asarray(valid_mask)
+            if vm.shape != img.shape[:2]:
+                raise ValueError(f"frame {index}: valid_mask has shape {vm.shape}, expected {img.shape[:2]}")
+            vsmall = cv2.resize(vm.astype(np.uint8), self.work_size, interpolation=cv2.INTER_NEAREST).astype(bool)
+            valid &= cv2.erode(vsmall.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        if not valid.any():
+            return Blobs.empty(index, time_s)
+        fn, bg = self._normalise(f, valid)
+        diff = np.abs(fn - bg).max(axis=2)
+        diff[~valid] = 0.0
+        sample = diff[valid][::7]
+        sigma = 1.4826 * float(np.median(sample)) if sample.size else 0.0
+        hi = max(self.k_sigma * sigma, self.min_diff)
+        lo = self.low_ratio * hi
+        fg = self._segment(diff, hi, lo)
+        blobs = self._measure(fg, fn, bg, valid, index, time_s)
+        return blobs
+
+    # -- steps ---------------------------------------------------------------
+
+    def _normalise(self, f: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        gs = self._gain_scale
+        gsize = (max(4, int(round(self.work_size[0] * gs))), max(4, int(round(self.work_size[1] * gs))))
+        fs = cv2.resize(f, gsize, interpolation=cv2.INTER_AREA)
+        bs = cv2.resize(self._bg, gsize, interpolation=cv2.INTER_AREA)
+        vs = cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool)
+        gain = local_gain(fs, bs, vs, self._gain_window)
+        gain = cv2.resize(gain, self.work_size, interpolation=cv2.INTER_LINEAR)
+        return f / gain, self._bg
+
+    def _segment(self, diff: np.ndarray, hi: float, lo: float) -> np.ndarray:
+        low = (diff > lo).astype(np.uint8)
+        low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self._close)
+        n, lab = cv2.connectedComponents(low, connectivity=8)
+        if n <= 1:
+            return np.zeros_like(low)
+        seeded = np.zeros(n, bool)
+        seeded[np.unique(lab[diff > hi])] = True
+        seeded[0] = False
+        fg = seeded[lab].astype(np.uint8)
+        fg = _fill_holes(fg)
+        core = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._core)
+        # Restore what the opening shaved off a vehicle (corners, mirrors) but no
+        # farther than the disc reaches, so passers-by do not join it.
+        return cv2.dilate(core, self._restore) & fg
+
+    def _measure(self, fg: np.ndarray, fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, index: int, time_s: float) -> Blobs:
+        n, lab, stats, cents = cv2.connectedComponentsWithStats(fg, connectivity=8)
+        if n <= 1:
+            self._ghost_hist = []
+            return Blobs.empty(index, time_s)
+        near_edge = cv2.dilate((~valid).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        sx, sy = self._sx, self._sy
+        wp, hp = self.plate_size
+        keep_boxes, keep_masks, areas, lengths, widths, edges, centroids = [], [], [], [], [], [], []
+        ghosts: list[np.ndarray] = []
+        gray_f = gray_b = None
+        for i in range(1, n):
+            x, y, w, h, area = (int(v) for v in stats[i])
+            crop = lab[y : y + h, x : x + w] == i
+            cu, cv = cents[i][0] / sx, cents[i][1] / sy
+            mpp = float(self.ground_map.metres_per_pixel(np.array([[cu, cv]]))[0])
+            mpp_w = mpp / self.scale  # metres per working pixel
+            area_m2 = area * mpp_w * mpp_w
+            ys, xs = np.nonzero(crop)
+            rect = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
+            rw, rh = rect[1]
+            length_m = (max(rw, rh) + 1.0) * mpp_w
+            width_m = (min(rw, rh) + 1.0) * mpp_w
+            fill = area / max(1.0, (rw + 1.0) * (rh + 1.0))
+            touches = bool(near_edge[y : y + h, x : x + w][crop].any())
+            f = self.size_fraction * (0.5 if touches else 1.0)
+            if width_m < self.size_fraction * self.min_width_m * (0.7 if touches else 1.0):
+                continue
+            if length_m < f * self.min_length_m or area_m2 < f * self.min_length_m * self.min_width_m:
+                continue
+            if fill < self.min_fill:
+                continue
+            if gray_f is None:
+                gray_f = cv2.cvtColor(np.clip(fn, 0, 255).astype(np.uint8), cv2.COLOR_BGR2GRAY)
+                gray_b = cv2.cvtColor(bg.astype(np.uint8), cv2.COLOR_BGR2GRAY)
+            if self._is_ghost(gray_f, gray_b, lab, i, (x, y, w, h)):
+                ghosts.append(lab == i)
+                continue
+            u0 = int(np.floor(x / sx))
+            v0 = int(np.floor(y / sy))
+            u1 = min(wp, int(np.ceil((x + w) / sx)))
+            v1 = min(hp, int(np.ceil((y + h) / sy)))
+            m = cv2.resize(crop.astype(np.uint8) * 255, (u1 - u0, v1 - v0), interpolation=cv2.INTER_LINEAR) >= 128
+            keep_boxes.append((u0, v0, u1, v1))
+            keep_masks.append(m)
+            areas.append(area_m2)
+            lengths.append(length_m)
+            widths.append(width_m)
+            edges.append(touches)
+            centroids.append((cu, cv))
+        self._absorb(ghosts, fn)
+        if not keep_boxes:
+            return Blobs.empty(index, time_s)
+        return Blobs(
+            frame=index,
+            time_s=float(time_s),
+            boxes_xyxy=np.asarray(keep_boxes, np.float64),
+            masks=tuple(keep_masks),
+            area_m2=np.asarray(areas),
+            length_m=np.asarray(lengths),
+            width_m=np.asarray(widths),
+            touches_edge=np.asarray(edges, bool),
+            centroid_px=np.asarray(centroids, np.float64),
+        )
+
+    def _is_ghost(self, gray_f: np.ndarray, gray_b: np.ndarray, lab: np.ndarray, i: int, box: tuple[int, int, int, int]) -> bool:
+        """True when the blob's outline is an edge of the background rather than of the frame.
+
+        Edge strength is the smoothed gradient along the outline above the texture
+        level of the ring around the blob, so road texture does not count.
+        """
+        x, y, w, h = box
+        pad = 8
+        H, W = lab.shape
+        x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(W, x + w + pad), min(H, y + h + pad)
+        m = (lab[y0:y1, x0:x1] == i).astype(np.uint8)
+        k = np.ones((3, 3), np.uint8)
+        band = (cv2.dilate(m, k) - cv2.erode(m, k)).astype(bool)
+        ring = (cv2.dilate(m, np.ones((2 * pad - 1, 2 * pad - 1), np.uint8)) - cv2.dilate(m, np.ones((5, 5), np.uint8))).astype(bool)
+        if not band.any() or not ring.any():
+            return False
+
+        def excess(g: np.ndarray) -> float:
+            c = cv2.GaussianBlur(g[y0:y1, x0:x1].astype(np.float32), (5, 5), 1.2)
+            mag = np.hypot(cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3))
+            return max(0.0, float(mag[band].mean()) - float(np.median(mag[ring])))
+
+        e_f, e_b = excess(gray_f), excess(gray_b)
+        return e_b > 4.0 and e_f < self.ghost_ratio * e_b
+
+    def _absorb(self, ghosts: list[np.ndarray], fn: np.ndarray) -> None:
+        """Count consecutive sightings of each ghost; write persistent ones into the background."""
+        hist = []
+        for g in ghosts:
+            count = 1
+            for old, c in self._ghost_hist:
+                inter = np.count_nonzero(g & old)
+                if inter > 0.5 * min(np.count_nonzero(g), np.count_nonzero(old)):
+                    count = c + 1
+                    break
+            if count >= self.ghost_frames:
+                region = cv2.dilate(g.astype(np.uint8), self._restore).astype(bool)
+                self._bg[region] = fn[region]
+            else:
+                hist.append((g, count))
+        self._ghost_hist = hist

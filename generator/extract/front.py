@@ -1,0 +1,494 @@
+"""The front half of extraction: capture spec -> registered frames with vehicle blobs.
+
+:func:`iter_detections` streams one :class:`Detected` per decoded frame (decode
+runs in its own thread, a few frames ahead; memory does not grow with the video).
+:func:`detect_to_dir` writes ``registration.parquet`` and ``detections.parquet``
+(and optionally an overlay video) atomically: under temporary names first,
+renamed only when everything succeeded.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import threading
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from truebox.generator.extract.background import BackgroundModel
+from truebox.generator.extract.detect import MotionDetector
+from truebox.generator.extract.frames import FrameSource
+from truebox.generator.extract.stabilize import Stabilizer, valid_mask_for, warp_to_plate
+from truebox.generator.extract.types import Blobs, Frame, Registration
+from truebox.generator.spec import CaptureSpec
+
+__all__ = [
+    "Detected",
+    "DetectionStream",
+    "RegistrationError",
+    "iter_detections",
+    "detect_to_dir",
+    "load_plate",
+    "check_plate_size",
+    "median_background",
+    "REGISTRATION_FILE",
+    "DETECTIONS_FILE",
+    "OVERLAY_FILE",
+]
+
+log = logging.getLogger(__name__)
+
+REGISTRATION_FILE = "registration.parquet"
+DETECTIONS_FILE = "detections.parquet"
+OVERLAY_FILE = "detections_overlay.mp4"
+
+
+class RegistrationError(ValueError):
+    """Too many frames of a capture could not be registered to the plate."""
+
+
+@dataclass(frozen=True)
+class Detected:
+    """One frame after stabilisation and detection.
+
+    Attributes:
+        frame: the decoded frame.
+        registration: its frame -> plate registration.
+        plate_image: ``(Hp, Wp, 3)`` uint8 BGR, the frame resampled on the plate grid
+            (``(0, 0, 3)`` when the frame is not registered).
+        valid_mask: ``(Hp, Wp)`` bool, plate pixels the frame covers (``(0, 0)`` when
+            not registered).
+        blobs: the vehicle blobs, plate pixels (empty when not registered).
+    """
+
+    frame: Frame
+    registration: Registration
+    plate_image: np.ndarray
+    valid_mask: np.ndarray
+    blobs: Blobs
+
+
+# -- inputs -------------------------------------------------------------------
+
+
+def load_plate(path: Path) -> np.ndarray:
+    """Read a background plate as ``(H, W, 3)`` uint8 BGR; ValueError naming the file if unreadable."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"background plate not found: {p}")
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"{p}: cannot read the background plate as an image")
+    return img
+
+
+def check_plate_size(plate_size: tuple[int, int], video_size: tuple[int, int], plate_name: str, video_name: str) -> None:
+    """Raise ValueError naming both files unless the plate is within half to twice the frame size."""
+    (pw, ph), (vw, vh) = plate_size, video_size
+    rw, rh = pw / float(vw), ph / float(vh)
+    if not (0.5 <= rw <= 2.0 and 0.5 <= rh <= 2.0) or not (0.67 <= rw / rh <= 1.5):
+        raise ValueError(
+            f"plate {plate_name} is {pw}x{ph} px but video {video_name} is {vw}x{vh} px: a plate must be the drone "
+            f"view at about the video's resolution (0.5x to 2x each side, similar aspect); is it the plate of this video?"
+        )
+
+
+def median_background(
+    video: Path, *, n_samples: int = 25, fps: float | None = None, stabilizer_options: dict | None = None
+) -> BackgroundModel:
+    """Temporal-median background on the grid of the video's first frame.
+
+    Frames spread evenly over the video are registered to the first frame and the
+    per-pixel median is taken; vehicles that move at some point during the video vanish.
+    """
+    src = FrameSource(video, fps=fps)
+    first = next(iter(FrameSource(video, fps=fps, end_s=1.5 / src.fps)), None)
+    if first is None:
+        raise ValueError(f"{video}: no frame could be decoded for the median background")
+    stab = Stabilizer(first.image, use_prior=False, **(stabilizer_options or {}))
+    dur = src.duration_s or 0.0
+    times = np.linspace(0.0, max(0.0, dur - 1.0 / src.fps), n_samples) if dur > 0 else np.zeros(1)
+
+    def samples() -> Iterator[tuple[Frame, Registration]]:
+        for t in times:
+            f = next(iter(FrameSource(video, fps=fps, start_s=float(t), end_s=float(t) + 1.5 / src.fps, on_corrupt="stop")), None)
+            if f is not None:
+                yield f, stab.estimate(f)
+
+    return BackgroundModel.from_median(samples(), plate_size=(first.image.shape[1], first.image.shape[0]), min_samples=min(5, len(times)))
+
+
+# -- streaming ------------------------------------------------------------------
+
+
+def _prefetch(items: Iterable, depth: int) -> Iterator:
+    """Iterate ``items`` in a background thread, at most ``depth`` ahead; its errors re-raise here."""
+    q: queue.Queue = queue.Queue(maxsize=max(1, depth))
+    done = object()
+    stop = threading.Event()
+
+    def work() -> None:
+        try:
+            for x in items:
+                while not stop.is_set():
+                    try:
+                        q.put(x, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put(done)
+        except BaseException as exc:  # handed to the consumer, which re-raises it
+            q.put(exc)
+
+    t = threading.Thread(target=work, name="truebox-decode", daemon=True)
+    t.start()
+    try:
+        while True:
+            x = q.get()
+            if x is done:
+                return
+            if isinstance(x, BaseException):
+                raise x
+            yield x
+    finally:
+        stop.set()
+        while t.is_alive():
+            try:
+                q.get_nowait()
+            except queue.Empty:
+                t.join(timeout=0.05)
+
+
+def _moving_mask(blobs: Blobs, plate_size: tuple[int, int], grow_px: int) -> np.ndarray | None:
+    if len(blobs) == 0:
+        return None
+    w, h = plate_size
+    m = np.zeros((h, w), bool)
+    for (u0, v0, u1, v1), mk in zip(blobs.boxes_xyxy.astype(int), blobs.masks):
+        a0, b0 = max(0, u0 - grow_px), max(0, v0 - grow_px)
+        a1, b1 = min(w, u1 + grow_px), min(h, v1 + grow_px)
+        m[b0:b1, a0:a1] = True
+    return m
+
+
+def _check_bad(bad: list[tuple[int, float, str]], limit: float, video: Path, seen: int) -> None:
+    if len(bad) > limit:
+        shown = ", ".join(f"{i} ({t:.2f} s: {r})" for i, t, r in bad[:5])
+        more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+        raise RegistrationError(
+            f"{video}: {len(bad)} of {seen} frames could not be registered to the plate (allowed {limit:.0f}): "
+            f"frames {shown}{more}. Check the background plate, the ROI and the video."
+        )
+
+
+class DetectionStream(Iterator[Detected]):
+    """The iterator :func:`iter_detections` returns.
+
+    Attributes:
+        source: the FrameSource being read (``source.stopped_early_at_s`` is set when a
+            corrupt video ended the stream early with ``on_corrupt="stop"``).
+        bad_frames: ``(index, time_s, reason)`` of every frame that could not be registered.
+    """
+
+    def __init__(self, source: FrameSource, gen: Iterator[Detected], bad: list[tuple[int, float, str]]):
+        self.source = source
+        self.bad_frames = bad
+        self._gen = gen
+
+    @property
+    def stopped_early_at_s(self) -> float | None:
+        return self.source.stopped_early_at_s
+
+    def __next__(self) -> Detected:
+        return next(self._gen)
+
+    def close(self) -> None:
+        self._gen.close()
+
+
+def iter_detections(
+    spec: CaptureSpec,
+    *,
+    stride: int = 1,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    on_corrupt: str = "raise",
+    max_bad_fraction: float = 0.05,
+    progress: bool = True,
+    threads: int = 0,
+    stabilizer_options: dict[str, Any] | None = None,
+    detector_options: dict[str, Any] | None = None,
+    background: BackgroundModel | None = None,
+) -> DetectionStream:
+    """Stream registered, detected frames of a capture.
+
+    Args:
+        spec: the capture spec (``drone.video``, ``drone.background`` or median,
+            ``drone.roi``, ``ground``, ``vehicles.classes``, ``fps``).
+        stride, start_s, end_s, on_corrupt, threads: passed to :class:`FrameSource`.
+        max_bad_fraction: more unregistrable frames than this fraction of the frames
+            raises :class:`RegistrationError` naming them (raised as soon as the
+            fraction of the expected frame count is exceeded).
+        progress: show a progress bar (tqdm) on stderr.
+        stabilizer_options, detector_options: keyword settings of the stages.
+        background: use this background instead of the spec's.
+
+    Returns:
+        A :class:`DetectionStream` yielding one :class:`Detected` per decoded frame, in
+        order; frames that could not be registered come with ``registration.ok ==
+        False`` and no blobs. Inputs are checked before it is returned.
+
+    Raises:
+        FileNotFoundError, VideoError: the video is missing or unreadable.
+        ValueError: the plate's size does not fit the video's.
+        RegistrationError: too many frames could not be registered.
+    """
+    video = spec.drone.video
+    src = FrameSource(video, stride=stride, start_s=start_s, end_s=end_s, on_corrupt=on_corrupt, threads=threads, fps=spec.fps)
+    if background is None:
+        if spec.drone.background is not None:
+            plate = load_plate(spec.drone.background)
+            check_plate_size((plate.shape[1], plate.shape[0]), src.size, str(spec.drone.background), str(video))
+            background = BackgroundModel.from_plate(plate)
+        else:
+            background = median_background(video, fps=spec.fps, stabilizer_options=stabilizer_options)
+    else:
+        check_plate_size(background.size, src.size, "(given background)", str(video))
+    plate_size = background.size
+    stab = Stabilizer(background.image, roi=spec.drone.roi, **(stabilizer_options or {}))
+    det = MotionDetector(background, spec.ground.ground_map(), spec.vehicles.classes, roi=spec.drone.roi, **(detector_options or {}))
+    grow = int(np.ceil(0.5 / det.plate_m_per_px))  # half a metre around each blob
+    bad: list[tuple[int, float, str]] = []
+    return DetectionStream(src, _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress), bad)
+
+
+def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -> Iterator[Detected]:
+    video = src.path
+    expected = src.expected_frames()
+    seen = 0
+    moving = None
+    frames: Iterable[Frame] = _prefetch(src, depth=3)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, total=expected, unit="frame", desc=f"detect {video.name}", leave=False)
+    empty_img = np.zeros((0, 0, 3), np.uint8)
+    empty_mask = np.zeros((0, 0), bool)
+    for frame in frames:
+        seen += 1
+        reg = stab.estimate(frame, moving)
+        if not reg.ok:
+            bad.append((frame.index, frame.time_s, reg.reason))
+            if expected:
+                _check_bad(bad, max_bad_fraction * expected, video, seen)
+            moving = None
+            yield Detected(frame, reg, empty_img, empty_mask, Blobs.empty(frame.index, frame.time_s))
+            continue
+        image = frame.image if frame.image.ndim == 3 else cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
+        plate_image = warp_to_plate(image, reg, plate_size)
+        valid = valid_mask_for(reg, src.size, plate_size)
+        blobs = det.detect(plate_image, frame.index, frame.time_s, valid)
+        moving = _moving_mask(blobs, plate_size, grow)
+        yield Detected(frame, reg, plate_image, valid, blobs)
+    _check_bad(bad, max_bad_fraction * max(seen, 1), video, seen)
+    if src.stopped_early_at_s is not None:
+        log.warning("%s; stopped there", src.stop_reason)
+
+
+# -- writing ----------------------------------------------------------------------
+
+
+def _schemas():
+    import pyarrow as pa
+
+    from truebox.schemas.tracks import FRAME, TIME_S
+
+    reg = pa.schema(
+        [
+            (FRAME, pa.int64()),
+            (TIME_S, pa.float64()),
+            ("ok", pa.bool_()),
+            ("inliers", pa.int32()),
+            ("residual_px", pa.float64()),
+            ("H_plate_from_frame", pa.list_(pa.float64(), 9)),
+            ("reason", pa.string()),
+        ]
+    )
+    det = pa.schema(
+        [
+            (FRAME, pa.int64()),
+            (TIME_S, pa.float64()),
+            ("blob", pa.int32()),
+            ("box_xyxy_px", pa.list_(pa.float64(), 4)),
+            ("centroid_px", pa.list_(pa.float64(), 2)),
+            ("area_m2", pa.float64()),
+            ("length_m", pa.float64()),
+            ("width_m", pa.float64()),
+            ("touches_edge", pa.bool_()),
+        ]
+    )
+    return reg, det
+
+
+class _Overlay:
+    """Stabilised frames with blob boxes, as H.264 mp4 (long side at most 1920 px)."""
+
+    def __init__(self, path: Path, plate_size: tuple[int, int], fps: float):
+        import av
+        from fractions import Fraction
+
+        s = min(1.0, 1920.0 / max(plate_size))
+        self.scale = s
+        self.size = (int(plate_size[0] * s) // 2 * 2, int(plate_size[1] * s) // 2 * 2)
+        self.container = av.open(str(path), "w", format="mp4")
+        self.stream = self.container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
+        self.stream.width, self.stream.height = self.size
+        self.stream.pix_fmt = "yuv420p"
+        self.stream.options = {"preset": "veryfast", "crf": "23"}
+        self._av = av
+
+    def add(self, d: Detected) -> None:
+        if d.plate_image.size:
+            img = cv2.resize(d.plate_image, self.size, interpolation=cv2.INTER_AREA)
+        else:
+            img = np.zeros((self.size[1], self.size[0], 3), np.uint8)
+            cv2.putText(img, f"frame {d.frame.index}: not registered", (20, 40), cv2.FONT_HERSHEY_SIMPLEX, 1.0, (0, 0, 255), 2)
+        for (u0, v0, u1, v1), edge in zip(d.blobs.boxes_xyxy, d.blobs.touches_edge):
+            p0 = (int(u0 * self.scale), int(v0 * self.scale))
+            p1 = (int(u1 * self.scale), int(v1 * self.scale))
+            cv2.rectangle(img, p0, p1, (0, 165, 255) if edge else (0, 255, 0), 2)
+        frame = self._av.VideoFrame.from_ndarray(img, format="bgr24")
+        for pkt in self.stream.encode(frame):
+            self.container.mux(pkt)
+
+    def close(self) -> None:
+        for pkt in self.stream.encode():
+            self.container.mux(pkt)
+        self.container.close()
+
+
+def detect_to_dir(spec: CaptureSpec, out_dir: str | os.PathLike, overlay: bool = False, **options: Any) -> dict[str, Any]:
+    """Run the front half on a capture and write its outputs into ``out_dir``.
+
+    Writes ``registration.parquet`` (per frame: frame, time_s, ok, inliers,
+    residual_px, H_plate_from_frame as 9 floats row-major, reason) and
+    ``detections.parquet`` (per blob: frame, time_s, blob, box_xyxy_px, centroid_px,
+    area_m2, length_m, width_m, touches_edge), plus ``detections_overlay.mp4`` with
+    ``overlay``. Files appear only when everything succeeded; on failure nothing new
+    is left in ``out_dir``.
+
+    Args:
+        spec: the capture spec.
+        out_dir: output folder (created if missing).
+        overlay: also write the overlay video.
+        **options: passed to :func:`iter_detections`.
+
+    Returns:
+        Summary: frames, registered, blobs, stopped_early_at_s, and the paths written.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    reg_schema, det_schema = _schemas()
+    tag = f".tmp-{os.getpid()}-{threading.get_ident()}"
+    targets = {REGISTRATION_FILE: out / REGISTRATION_FILE, DETECTIONS_FILE: out / DETECTIONS_FILE}
+    if overlay:
+        targets[OVERLAY_FILE] = out / OVERLAY_FILE
+    temps = {k: v.with_name(f".{v.name}{tag}") for k, v in targets.items()}
+    writers: list[Any] = []
+    ov = None
+    summary: dict[str, Any] = {"frames": 0, "registered": 0, "blobs": 0, "stopped_early_at_s": None}
+    reg_rows: dict[str, list] = {n: [] for n in reg_schema.names}
+    det_rows: dict[str, list] = {n: [] for n in det_schema.names}
+
+    def flush(force: bool = False) -> None:
+        if force or len(reg_rows[reg_schema.names[0]]) >= 512:
+            reg_w.write_table(pa.Table.from_pydict(reg_rows, schema=reg_schema))
+            for v in reg_rows.values():
+                v.clear()
+            det_w.write_table(pa.Table.from_pydict(det_rows, schema=det_schema))
+            for v in det_rows.values():
+                v.clear()
+
+    try:
+        reg_w = pq.ParquetWriter(temps[REGISTRATION_FILE], reg_schema)
+        writers.append(reg_w)
+        det_w = pq.ParquetWriter(temps[DETECTIONS_FILE], det_schema)
+        writers.append(det_w)
+        fps = spec.fps
+        stream = iter_detections(spec, **options)
+        for d in stream:
+            if overlay and ov is None:
+                size = d.plate_image.shape[1::-1] if d.plate_image.size else None
+                if size is None:
+                    size = (cv2.imread(str(spec.drone.background), cv2.IMREAD_REDUCED_COLOR_2).shape[1::-1]) if spec.drone.background else (1280, 720)
+                ov = _Overlay(temps[OVERLAY_FILE], tuple(int(x) for x in size), fps or FrameSource(spec.drone.video).fps)
+            r = d.registration
+            summary["frames"] += 1
+            summary["registered"] += int(r.ok)
+            reg_rows["frame"].append(d.frame.index)
+            reg_rows["time_s"].append(d.frame.time_s)
+            reg_rows["ok"].append(bool(r.ok))
+            reg_rows["inliers"].append(int(r.inliers))
+            reg_rows["residual_px"].append(float(r.residual_px))
+            reg_rows["H_plate_from_frame"].append(np.asarray(r.H_plate_from_frame, float).ravel().tolist())
+            reg_rows["reason"].append(r.reason)
+            b = d.blobs
+            for i in range(len(b)):
+                det_rows["frame"].append(d.frame.index)
+                det_rows["time_s"].append(d.frame.time_s)
+                det_rows["blob"].append(i)
+                det_rows["box_xyxy_px"].append(b.boxes_xyxy[i].tolist())
+                det_rows["centroid_px"].append(b.centroid_px[i].tolist())
+                det_rows["area_m2"].append(float(b.area_m2[i]))
+                det_rows["length_m"].append(float(b.length_m[i]))
+                det_rows["width_m"].append(float(b.width_m[i]))
+                det_rows["touches_edge"].append(bool(b.touches_edge[i]))
+            summary["blobs"] += len(b)
+            if ov is not None:
+                ov.add(d)
+            flush()
+        flush(force=True)
+        stopped = stream.stopped_early_at_s
+        summary["stopped_early_at_s"] = stopped
+        meta = {b"truebox.stopped_early_at_s": str(stopped).encode(), b"truebox.video": str(spec.drone.video).encode()}
+        for w in writers:
+            w.add_key_value_metadata(meta)
+            w.close()
+        writers.clear()
+        if ov is not None:
+            ov.close()
+            ov = None
+        for k in temps:
+            if k == OVERLAY_FILE and not temps[k].exists():
+                continue
+            os.replace(temps[k], targets[k])
+        summary["paths"] = {k: str(v) for k, v in targets.items()}
+        return summary
+    except BaseException:
+        for w in writers:
+            try:
+                w.close()
+            except Exception:
+                pass
+        if ov is not None:
+            try:
+                ov.container.close()
+            except Exception:
+                pass
+        for p in temps.values():
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+        raise
