@@ -175,6 +175,8 @@ AGREEMENT_DOCS += [
     ("intrinsics missing fy", _mutate("roadside.intrinsics", {"fx": 1.0, "cx": 0, "cy": 0})),
     ("seed", _mutate("seed", 7)),
     ("negative seed", _mutate("seed", -7)),
+    ("rts noise", _mutate("kinematics", {"smoother": "rts", "rts_jerk_psd": 0.5})),
+    ("rts noise negative", _mutate("kinematics", {"smoother": "rts", "rts_yaw_noise_rad": -1.0})),
 ]
 
 
