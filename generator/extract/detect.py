@@ -169,10 +169,11 @@ class MotionDetector:
         if not valid.any():
             return Blobs.empty(index, time_s)
         fn, bg = self._normalise(f, valid)
-        diff = np.abs(fn - bg).max(axis=2)
+        c0, c1, c2 = cv2.split(cv2.absdiff(fn, bg))
+        diff = cv2.max(cv2.max(c0, c1), c2)
         diff[~valid] = 0.0
-        sample = diff[valid][::7]
-        sigma = 1.4826 * float(np.median(sample)) if sample.size else 0.0
+        sub = diff[1::3, 1::3][valid[1::3, 1::3]]
+        sigma = 1.4826 * float(np.partition(sub, sub.size // 2)[sub.size // 2]) if sub.size else 0.0
         hi = max(self.k_sigma * sigma, self.min_diff)
         lo = self.low_ratio * hi
         fg = self._segment(diff, hi, lo)
@@ -189,7 +190,7 @@ class MotionDetector:
         vs = cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool)
         gain = local_gain(fs, bs, vs, self._gain_window)
         gain = cv2.resize(gain, self.work_size, interpolation=cv2.INTER_LINEAR)
-        return f / gain, self._bg
+        return cv2.divide(f, gain), self._bg
 
     def _segment(self, diff: np.ndarray, hi: float, lo: float) -> np.ndarray:
         low = (diff > lo).astype(np.uint8)
@@ -212,7 +213,8 @@ class MotionDetector:
         if n <= 1:
             self._ghost_hist = []
             return Blobs.empty(index, time_s)
-        near_edge = cv2.dilate((~valid).astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        # the plate border counts as an edge too (constant border of 1 = invalid)
+        near_edge = cv2.dilate((~valid).astype(np.uint8), np.ones((5, 5), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
         sx, sy = self._sx, self._sy
         wp, hp = self.plate_size
         keep_boxes, keep_masks, areas, lengths, widths, edges, centroids = [], [], [], [], [], [], []

@@ -13,6 +13,7 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from truebox.generator.extract.types import Frame
@@ -20,6 +21,7 @@ from truebox.generator.extract.types import Frame
 __all__ = ["FrameSource", "VideoError", "CorruptVideoError"]
 
 ON_CORRUPT = ("raise", "stop")
+_LIMITED_TO_FULL = np.clip(np.round((np.arange(256) - 16) * 255.0 / 219.0), 0, 255).astype(np.uint8)
 
 
 class VideoError(ValueError):
@@ -97,7 +99,8 @@ class FrameSource:
                 if not container.streams.video:
                     raise VideoError(f"{self.path}: no video stream in the file")
                 st = container.streams.video[0]
-                rate = st.average_rate or st.guessed_rate or st.base_rate
+                # r_frame_rate (guessed) ignores dropped frames; the average rate does not
+                rate = st.guessed_rate or st.average_rate or st.base_rate
                 self._time_base = float(st.time_base)
                 self._start_pts = int(st.start_time or 0)
                 self._size = (int(st.codec_context.width), int(st.codec_context.height))
@@ -141,7 +144,10 @@ class FrameSource:
             plane = frame.planes[0]
             w, h = frame.width, frame.height
             buf = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)
-            return np.ascontiguousarray(buf[:h, :w])
+            y = buf[:h, :w]
+            if frame.format.name.startswith("yuvj") or frame.format.name == "gray" or int(getattr(frame, "color_range", 1) or 1) == 2:
+                return np.ascontiguousarray(y)
+            return cv2.LUT(y, _LIMITED_TO_FULL)  # studio-range luma -> 0..255, as the BGR path gives
         return frame.to_ndarray(format="gray" if self.gray else "bgr24")
 
     def _fail(self, why: str, last_good: float | None) -> None:

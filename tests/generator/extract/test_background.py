@@ -1,0 +1,64 @@
+"""BackgroundModel (plate, temporal median of registered frames) and local_gain."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from truebox.generator.extract.background import BackgroundModel, local_gain
+from truebox.generator.extract.types import Frame, Registration
+
+W, H = 320, 192
+
+
+def _road(seed=0):
+    rng = np.random.default_rng(seed)
+    base = cv2.resize(rng.normal(0, 1, (H // 8, W // 8, 3)).astype(np.float32), (W, H), interpolation=cv2.INTER_CUBIC)
+    return np.clip(110 + 20 * base, 0, 255).astype(np.uint8)
+
+
+def test_from_plate_checks_and_expands_grey():
+    bg = BackgroundModel.from_plate(np.full((10, 20), 7, np.uint8))
+    assert bg.image.shape == (10, 20, 3) and bg.valid.all() and bg.size == (20, 10)
+    with pytest.raises(ValueError, match="uint8"):
+        BackgroundModel.from_plate(np.zeros((10, 20, 3), np.float32))
+
+
+def test_median_removes_moving_vehicles_and_undoes_registration():
+    road = _road()
+    rng = np.random.default_rng(1)
+    pairs = []
+    for k in range(9):
+        tx, ty = float(rng.uniform(-6, 6)), float(rng.uniform(-4, 4))
+        Hpf = np.array([[1, 0, tx], [0, 1, ty], [0, 0, 1.0]])  # plate <- frame
+        frame = cv2.warpAffine(road, np.array([[1, 0, -tx], [0, 1, -ty]]), (W, H), borderMode=cv2.BORDER_REFLECT)
+        x = 20 + 30 * k  # a car in a different place in every sample
+        cv2.rectangle(frame, (x, 80), (x + 40, 100), (250, 250, 250), -1)
+        pairs.append((Frame(k, k / 10, frame), Registration(Hpf, 100, 0.0, True)))
+    pairs.append((Frame(99, 9.9, np.zeros_like(road)), Registration(np.eye(3), 0, np.nan, False, "bad")))
+    bg = BackgroundModel.from_median(pairs, plate_size=(W, H))
+    assert bg.source == "median" and bg.n_samples == 9
+    inner = (slice(10, H - 10), slice(10, W - 10))
+    err = np.abs(bg.image[inner].astype(int) - road[inner].astype(int))
+    assert np.percentile(err, 99) <= 3
+    assert bg.valid[inner].all()
+
+
+def test_median_needs_enough_frames():
+    pairs = [(Frame(0, 0.0, _road()), Registration(np.eye(3), 100, 0.0, True))]
+    with pytest.raises(ValueError, match="only 1 registered frames"):
+        BackgroundModel.from_median(pairs)
+
+
+def test_local_gain_follows_a_cloud_shadow_and_ignores_a_vehicle():
+    road = _road().astype(np.float32)
+    gain_true = np.ones((H, W), np.float32)
+    gain_true[:, W // 2 :] = 0.6  # shadow edge down the middle
+    frame = road * gain_true[..., None]
+    frame[90:104, 60:100] = 250.0  # a bright car, 40 x 14 px
+    g = local_gain(frame, road, np.ones((H, W), bool), window_px=61)
+    assert g.shape == (H, W, 3)
+    assert np.allclose(g[:, : W // 2 - 35], 1.0, atol=0.05)
+    assert np.allclose(g[:, W // 2 + 35 :], 0.6, atol=0.05)
+    assert np.allclose(g[90:104, 60:100], 1.0, atol=0.08)  # the car did not move the median

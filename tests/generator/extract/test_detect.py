@@ -1,0 +1,145 @@
+"""MotionDetector on seeded scenes: vehicles found and measured, distractors and ghosts rejected."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from truebox.generator.extract.background import BackgroundModel
+from truebox.generator.extract.detect import MotionDetector
+from truebox.generator.groundmap import GroundMap
+from truebox.generator.spec import VehicleClass
+
+W, H = 800, 480
+PPM = 10.0  # plate pixels per metre
+CLASSES = {"car": VehicleClass(), "truck": VehicleClass(max_length_m=20.0, height_m=3.5)}
+
+
+def _road(seed=0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    base = cv2.resize(rng.normal(0, 1, (H // 6, W // 6, 3)).astype(np.float32), (W, H), interpolation=cv2.INTER_CUBIC)
+    img = np.clip(105 + 12 * base + rng.normal(0, 3, (H, W, 3)), 0, 255).astype(np.uint8)
+    cv2.line(img, (0, H // 2), (W, H // 2), (225, 225, 225), 2)  # lane paint
+    return img
+
+
+def _car(img, centre, length_m, width_m, angle_deg, colour):
+    rect = (centre, (length_m * PPM, width_m * PPM), angle_deg)
+    cv2.fillConvexPoly(img, np.round(cv2.boxPoints(rect)).astype(np.int32), colour)
+    # windscreen: a dark band across the body, the kind of hole the fill must close
+    a = np.deg2rad(angle_deg)
+    c = np.array(centre) + 0.8 * PPM * np.array([np.cos(a), np.sin(a)])
+    wind = (tuple(c), (0.5 * PPM, 0.8 * width_m * PPM), angle_deg)
+    cv2.fillConvexPoly(img, np.round(cv2.boxPoints(wind)).astype(np.int32), (105, 105, 105))
+
+
+def _noisy(img, rng, sigma=2.0):
+    return np.clip(img.astype(np.float32) + rng.normal(0, sigma, img.shape), 0, 255).astype(np.uint8)
+
+
+def _detector(plate, **kw):
+    return MotionDetector(BackgroundModel.from_plate(plate), GroundMap.from_scale(PPM), CLASSES, **kw)
+
+
+def _centres(blobs):
+    return sorted(tuple(np.round(c).astype(int)) for c in blobs.centroid_px)
+
+
+def test_vehicles_found_and_measured_in_metres():
+    plate = _road()
+    rng = np.random.default_rng(1)
+    frame = plate.copy()
+    _car(frame, (200, 120), 4.5, 1.8, 20, (215, 215, 220))
+    _car(frame, (560, 360), 12.0, 2.5, -5, (60, 60, 150))  # truck
+    blobs = _detector(plate).detect(_noisy(frame, rng), 3, 0.3)
+    assert len(blobs) == 2 and blobs.frame == 3 and blobs.time_s == 0.3
+    order = np.argsort(blobs.length_m)
+    assert blobs.length_m[order] == pytest.approx([4.5, 12.0], abs=0.6)
+    assert blobs.width_m[order] == pytest.approx([1.8, 2.5], abs=0.5)
+    assert blobs.area_m2[order[0]] == pytest.approx(4.5 * 1.8, rel=0.2)
+    u0, v0, u1, v1 = blobs.boxes_xyxy[order[0]]
+    assert u0 <= 200 - 18 and u1 >= 200 + 18 and v0 <= 110 and v1 >= 130
+    m = blobs.masks[order[0]]
+    assert m.shape == (int(v1 - v0), int(u1 - u0)) and m.dtype == bool
+    assert m.sum() == pytest.approx(4.5 * 1.8 * PPM * PPM, rel=0.25)
+    assert not blobs.touches_edge.any()
+
+
+def test_two_vehicles_side_by_side_stay_two():
+    plate = _road()
+    frame = plate.copy()
+    _car(frame, (400, 200), 4.5, 1.8, 0, (215, 215, 220))
+    _car(frame, (400, 223), 4.5, 1.8, 0, (70, 70, 160))  # 0.5 m gap
+    blobs = _detector(plate).detect(_noisy(frame, np.random.default_rng(2)), 0, 0.0)
+    assert len(blobs) == 2
+    c = _centres(blobs)
+    assert abs(c[0][1] - 200) <= 3 and abs(c[1][1] - 223) <= 3
+
+
+def test_pedestrian_crowd_and_cyclist_shadow_are_not_vehicles():
+    plate = _road()
+    rng = np.random.default_rng(3)
+    frame = plate.copy()
+    for _ in range(40):  # a crowd: 0.5 m people, about 0.4 m apart
+        c = (int(300 + rng.integers(0, 60)), int(150 + rng.integers(0, 50)))
+        cv2.circle(frame, c, 2, tuple(int(v) for v in rng.integers(0, 255, 3)), -1)
+    cv2.ellipse(frame, (600, 100), (9, 2), 30, 0, 360, (60, 60, 60), -1)  # a bicycle's shadow
+    cv2.line(frame, (100, 400), (180, 400), (255, 255, 255), 1)  # a paint glint
+    blobs = _detector(plate).detect(_noisy(frame, rng), 0, 0.0)
+    assert len(blobs) == 0
+
+
+def test_cloud_shadow_is_not_a_vehicle_and_a_car_inside_it_is_found():
+    plate = _road()
+    rng = np.random.default_rng(4)
+    frame = plate.astype(np.float32)
+    xx = np.arange(W, dtype=np.float32)[None, :]
+    shade = 1.0 - 0.4 / (1.0 + np.exp(-(xx - 420.0) / 6.0))  # a sharp-edged shadow over the right half
+    frame = frame * shade[..., None]
+    frame = np.clip(frame, 0, 255).astype(np.uint8)
+    _car(frame, (640, 300), 4.5, 1.8, 60, (40, 110, 40))  # shaded green car
+    blobs = _detector(plate).detect(_noisy(frame, rng), 0, 0.0)
+    assert len(blobs) == 1
+    assert np.hypot(*(blobs.centroid_px[0] - (640, 300))) < 4
+
+
+def test_parked_vehicle_in_plate_is_not_detected_and_its_ghost_is_suppressed():
+    road = _road()
+    plate = road.copy()
+    _car(plate, (150, 380), 4.5, 1.8, 0, (40, 40, 170))  # parked when the plate was taken
+    det = _detector(plate)
+    rng = np.random.default_rng(5)
+    parked = plate.copy()
+    assert len(det.detect(_noisy(parked, rng), 0, 0.0)) == 0
+    left = road.copy()  # the parked car has gone: the plate now shows a car where the road is
+    _car(left, (500, 120), 4.5, 1.8, 0, (210, 210, 210))  # and another car drives past
+    for k in range(1, 6):
+        blobs = det.detect(_noisy(left, rng), k, k / 10)
+        assert len(blobs) == 1, k
+        assert np.hypot(*(blobs.centroid_px[0] - (500, 120))) < 4
+
+
+def test_stopped_vehicle_not_in_plate_stays_detected():
+    plate = _road()
+    det = _detector(plate)
+    rng = np.random.default_rng(6)
+    frame = plate.copy()
+    _car(frame, (300, 300), 4.5, 1.8, 45, (200, 200, 60))
+    for k in range(8):
+        assert len(det.detect(_noisy(frame, rng), k, k / 10)) == 1, k
+
+
+def test_edge_roi_and_bad_inputs():
+    plate = _road()
+    frame = plate.copy()
+    _car(frame, (12, 240), 4.5, 1.8, 0, (220, 220, 220))  # cut by the plate edge
+    _car(frame, (600, 240), 4.5, 1.8, 0, (220, 220, 220))
+    valid = np.ones((H, W), bool)
+    blobs = _detector(plate).detect(frame, 0, 0.0, valid_mask=valid)
+    assert len(blobs) == 2 and blobs.touches_edge.sum() == 1
+    assert len(_detector(plate, roi=(300, 0, 500, 480)).detect(frame, 0, 0.0)) == 1
+    with pytest.raises(ValueError, match="frame 7: plate_image"):
+        _detector(plate).detect(frame[:100], 7, 0.0)
+    with pytest.raises(ValueError, match="frame 7: valid_mask"):
+        _detector(plate).detect(frame, 7, 0.0, valid_mask=valid[:10])
