@@ -373,7 +373,8 @@ def label_states(
         if hi[0] - lo[0] <= 0 or hi[1] - lo[1] <= 0:
             continue
         keep.append(i)
-        trunc.append(float(np.clip(1.0 - a_in / area, 0.0, 1.0)))
+        outside = 1.0 - a_in / area
+        trunc.append(float(np.clip(outside, 0.0, 1.0)) if outside > 1e-9 else 0.0)
         bbox.append([lo[0], lo[1], hi[0], hi[1]])
     if not keep:
         return _empty_labels(time_s_roadside, drone_time_s)

@@ -129,25 +129,41 @@ class LensModel:
         yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
         return np.stack([xd, yd], axis=-1)
 
-    def undistort_normalized(self, xyd: np.ndarray, iterations: int = 30) -> np.ndarray:
-        """Inverse of :meth:`distort_normalized` by Newton's method, ``(..., 2)`` -> ``(..., 2)``."""
+    def undistort_normalized(self, xyd: np.ndarray, iterations: int = 20) -> np.ndarray:
+        """Inverse of :meth:`distort_normalized`, ``(..., 2)`` -> ``(..., 2)``.
+
+        OpenCV's iterative undistortion gives the start; Newton steps on this module's
+        forward model then make the round trip exact (to ~1e-12) everywhere.
+        """
+        import cv2
+
         pd = np.asarray(xyd, dtype=np.float64)
         shape = pd.shape
         target = pd.reshape(-1, 2)
-        est = target.copy()
+        if target.shape[0] == 0:
+            return pd.copy()
+        crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 20, 1e-12)
+        if self.fisheye:
+            est = cv2.fisheye.undistortPoints(target.reshape(-1, 1, 2), np.eye(3), self.dist, criteria=crit).reshape(-1, 2)
+        else:
+            est = cv2.undistortPoints(target.reshape(-1, 1, 2), np.eye(3), self._coef, criteria=crit).reshape(-1, 2)
+        est = np.where(np.isfinite(est), est, target)
+        active = np.arange(target.shape[0])
         eps = 1e-7
         for _ in range(iterations):
-            f = self.distort_normalized(est) - target
-            if np.nanmax(np.abs(f), initial=0.0) < 1e-13:
+            e, g = est[active], target[active]
+            f0 = self.distort_normalized(e)
+            f = f0 - g
+            todo = np.abs(f).max(axis=1) > 1e-14
+            if not todo.any():
                 break
-            fx = (self.distort_normalized(est + [eps, 0.0]) - self.distort_normalized(est - [eps, 0.0])) / (2 * eps)
-            fy = (self.distort_normalized(est + [0.0, eps]) - self.distort_normalized(est - [0.0, eps])) / (2 * eps)
-            a, b, cc, dd = fx[:, 0], fy[:, 0], fx[:, 1], fy[:, 1]
-            det = a * dd - b * cc
+            active, e, f, f0 = active[todo], e[todo], f[todo], f0[todo]
+            fx = (self.distort_normalized(e + [eps, 0.0]) - f0) / eps
+            fy = (self.distort_normalized(e + [0.0, eps]) - f0) / eps
+            a, b, c, d = fx[:, 0], fy[:, 0], fx[:, 1], fy[:, 1]
+            det = a * d - b * c
             det = np.where(np.abs(det) < 1e-12, 1e-12, det)
-            step_x = (dd * f[:, 0] - b * f[:, 1]) / det
-            step_y = (-cc * f[:, 0] + a * f[:, 1]) / det
-            est = est - np.stack([step_x, step_y], axis=-1)
+            est[active] = e - np.stack([(d * f[:, 0] - b * f[:, 1]) / det, (-c * f[:, 0] + a * f[:, 1]) / det], axis=-1)
         return est.reshape(shape)
 
     # -- pixels ------------------------------------------------------------------

@@ -71,8 +71,21 @@ class OcclusionRaster:
         self.min_cells = int(min_cells)
         self.u = np.arange(self.stride / 2.0, w, self.stride)
         self.v = np.arange(self.stride / 2.0, h, self.stride)
-        uu, vv = np.meshgrid(self.u, self.v)
-        self.rays = lens.rays(np.stack([uu, vv], axis=-1), rectified=rectified)
+        self._lens = lens
+        self._rectified = rectified
+        # Cell rays are computed on first use of each cell (undistortion is the costly part).
+        self._rays = np.zeros((self.v.size, self.u.size, 3))
+        self._known = np.zeros((self.v.size, self.u.size), dtype=bool)
+
+    def _window_rays(self, sl: tuple[slice, slice]) -> np.ndarray:
+        known = self._known[sl]
+        if not known.all():
+            vv, uu = np.nonzero(~known)
+            iv, iu = vv + sl[0].start, uu + sl[1].start
+            px = np.stack([self.u[iu], self.v[iv]], axis=-1)
+            self._rays[iv, iu] = self._lens.rays(px, rectified=self._rectified)
+            self._known[iv, iu] = True
+        return self._rays[sl]
 
     def visible_fractions(self, boxes: CameraBoxes) -> tuple[np.ndarray, np.ndarray]:
         """Visible share of each box's in-image cells.
@@ -84,14 +97,14 @@ class OcclusionRaster:
         n = len(boxes)
         frac = np.ones(n)
         cells = np.zeros(n, dtype=np.int64)
-        zbuf = np.full(self.rays.shape[:2], np.inf)
+        zbuf = np.full(self._known.shape, np.inf)
         parts = []
         for i in range(n):
             u0, v0, u1, v1 = boxes.window_px[i]
             iu = np.searchsorted(self.u, [u0, u1])
             iv = np.searchsorted(self.v, [v0, v1])
             sl = (slice(int(iv[0]), int(iv[1])), slice(int(iu[0]), int(iu[1])))
-            hit, depth = _ray_hits(self.rays[sl], boxes.center_m[i], boxes.axes[i], boxes.half_size_m[i])
+            hit, depth = _ray_hits(self._window_rays(sl), boxes.center_m[i], boxes.axes[i], boxes.half_size_m[i])
             depth = np.where(hit, depth, np.inf)
             zbuf[sl] = np.minimum(zbuf[sl], depth)
             parts.append((sl, hit, depth))

@@ -61,8 +61,8 @@ def clip_by_convex(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
         side_n = np.roll(side, -1)
         inside, inside_n = side >= 0, side_n >= 0
         cross = inside != inside_n
-        with np.errstate(divide="ignore", invalid="ignore"):
-            f = side / (side - side_n)
+        denom = np.where(cross, side - side_n, 1.0)
+        f = np.where(cross, side / denom, 0.0)
         inter = out + f[:, None] * (nxt - out)
         pts = np.stack([inter, nxt], axis=1)  # per edge: [crossing, end]
         keep = np.stack([cross, inside_n], axis=1)

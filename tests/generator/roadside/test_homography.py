@@ -47,12 +47,12 @@ def test_noise_and_a_misclick():
 
 def test_random_subsets_need_a_generator():
     rng = np.random.default_rng(3)
-    src, dst = _pairs(rng, 40)
+    src, dst = _pairs(rng, 24)
     dst = dst + rng.normal(0, 0.5, dst.shape)
     dst[[3, 17]] += 40
     with pytest.raises(ValueError, match="rng is required"):
         fit_homography(src, dst)
-    fit = fit_homography(src, dst, rng=np.random.default_rng(0))
+    fit = fit_homography(src, dst, rng=np.random.default_rng(0), max_iterations=300)
     assert sorted(fit.outliers.tolist()) == [3, 17]
 
 
