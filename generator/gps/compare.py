@@ -270,9 +270,9 @@ def compare_gps(
         tracks: tracks table with the motion columns of ``point``.
         gps: the parsed log. origin: ``(lat, lon[, alt])`` of the local frame.
         point: ``"C"`` or a reference point name.
-        track_id: the track carrying the receiver; None picks the track whose
-            speed correlates best with the GPS speed (tracks shorter than
-            ``min_track_s`` are not considered).
+        track_id: the track carrying the receiver; None picks the track that,
+            at its own estimated offset, lies closest to the fixes (median
+            distance; tracks shorter than ``min_track_s`` are not considered).
         offset_s: a known clock offset; None estimates it (`estimate_clock_offset`).
         max_offset_s: bound on the offset search around the records' centres.
         drift_window_s: width of the drift low-pass (4 sigma), seconds.
@@ -282,20 +282,16 @@ def compare_gps(
     v_g = gps_speed(gps.time_s, xy_g, gps.speed_mps)
     ids = np.unique(tracks[T.TRACK_ID].to_numpy(zero_copy_only=False))
     candidates = [int(track_id)] if track_id is not None else [int(i) for i in ids]
-    best: tuple[float, int, float] | None = None
+    # Without a given track, the receiver's vehicle is the one whose path, once
+    # its clock offset is applied, lies closest to the fixes (median distance):
+    # robust to a drift of metres, unlike a speed correlation on a steady cruise.
+    best: tuple[float, int, float, float] | None = None
     for tid in candidates:
         d = track_at_point(tracks, tid, point)
         if track_id is None and d["time_s"][-1] - d["time_s"][0] < min_track_s:
             continue
         if offset_s is not None:
             off, score = float(offset_s), float("nan")
-            if track_id is None:
-                tq = gps.time_s + off
-                inside = (tq >= d["time_s"][0]) & (tq <= d["time_s"][-1])
-                if inside.sum() < 4:
-                    continue
-                a, b = np.interp(tq[inside], d["time_s"], d["speed_mps"]), v_g[inside]
-                score = float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else -1.0
         else:
             try:
                 off, score = estimate_clock_offset(d["time_s"], d["speed_mps"], gps.time_s, v_g, max_offset_s=max_offset_s)
@@ -303,12 +299,20 @@ def compare_gps(
                 if track_id is not None:
                     raise
                 continue
-        key = score if np.isfinite(score) else -np.inf
-        if best is None or key > best[0]:
-            best = (key, tid, off)
+        tq = gps.time_s + off
+        inside = (tq >= d["time_s"][0]) & (tq <= d["time_s"][-1])
+        if inside.sum() < 2:
+            if track_id is not None:
+                raise ValueError(f"GPS comparison: fewer than 2 GPS fixes fall inside track {tid} at offset {off:+.3f} s")
+            continue
+        dxy = xy_g[inside] - np.stack([_interp_finite(tq[inside], d["time_s"], d["x_m"]),
+                                       _interp_finite(tq[inside], d["time_s"], d["y_m"])], axis=1)  # fmt: skip
+        dist = float(np.nanmedian(np.hypot(dxy[:, 0], dxy[:, 1])))
+        if best is None or dist < best[3]:
+            best = (score, tid, off, dist)
     if best is None:
         raise ValueError(f"GPS comparison: no track of at least {min_track_s} s overlaps the GPS log {gps.source}")
-    score, tid, off = best
+    score, tid, off, _ = best
     d = track_at_point(tracks, tid, point)
     tq = gps.time_s + off
     inside = (tq >= d["time_s"][0]) & (tq <= d["time_s"][-1])
