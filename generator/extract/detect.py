@@ -127,6 +127,7 @@ class MotionDetector:
         self._gain_scale = min(1.0, 2.0 / work_px_per_m)  # gain estimated at about 2 px/m
         self._gain_window = int(round(gain_window_m * work_px_per_m * self._gain_scale))
         self._bg = cv2.resize(background.image, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        self._update_range()
         valid = background.valid.astype(np.uint8)
         if roi is not None:
             x, y, w, h = roi
@@ -169,8 +170,16 @@ class MotionDetector:
         if not valid.any():
             return Blobs.empty(index, time_s)
         fn, bg = self._normalise(f, valid)
-        c0, c1, c2 = cv2.split(cv2.absdiff(fn, bg))
-        diff = cv2.max(cv2.max(c0, c1), c2)
+        # Two-way neighbourhood distance: the frame against the range of the background
+        # in a 3x3 neighbourhood and the background against the frame's. Resampling
+        # blur and sub-pixel misalignment at sharp edges (lane paint, kerbs) fall
+        # inside both ranges; a vehicle falls outside at least one, also where a white
+        # car crosses white paint.
+        k3 = np.ones((3, 3), np.uint8)
+        over = cv2.max(cv2.subtract(fn, self._bg_max), cv2.subtract(self._bg_min, fn))
+        over = cv2.max(over, cv2.max(cv2.subtract(bg, cv2.dilate(fn, k3)), cv2.subtract(cv2.erode(fn, k3), bg)))
+        c0, c1, c2 = cv2.split(over)
+        diff = cv2.max(cv2.max(cv2.max(c0, c1), c2), 0.0)
         diff[~valid] = 0.0
         sub = diff[1::3, 1::3][valid[1::3, 1::3]]
         sigma = 1.4826 * float(np.partition(sub, sub.size // 2)[sub.size // 2]) if sub.size else 0.0
@@ -223,7 +232,7 @@ class MotionDetector:
         for i in range(1, n):
             x, y, w, h, area = (int(v) for v in stats[i])
             crop = lab[y : y + h, x : x + w] == i
-            cu, cv = cents[i][0] / sx, cents[i][1] / sy
+            cu, cv = (cents[i][0] + 0.5) / sx - 0.5, (cents[i][1] + 0.5) / sy - 0.5  # pixel centres
             mpp = float(self.ground_map.metres_per_pixel(np.array([[cu, cv]]))[0])
             mpp_w = mpp / self.scale  # metres per working pixel
             area_m2 = area * mpp_w * mpp_w
@@ -299,9 +308,15 @@ class MotionDetector:
         e_f, e_b = excess(gray_f), excess(gray_b)
         return e_b > 4.0 and e_f < self.ghost_ratio * e_b
 
+    def _update_range(self) -> None:
+        k = np.ones((3, 3), np.uint8)
+        self._bg_min = cv2.erode(self._bg, k)
+        self._bg_max = cv2.dilate(self._bg, k)
+
     def _absorb(self, ghosts: list[np.ndarray], fn: np.ndarray) -> None:
         """Count consecutive sightings of each ghost; write persistent ones into the background."""
         hist = []
+        absorbed = False
         for g in ghosts:
             count = 1
             for old, c in self._ghost_hist:
@@ -312,6 +327,9 @@ class MotionDetector:
             if count >= self.ghost_frames:
                 region = cv2.dilate(g.astype(np.uint8), self._restore).astype(bool)
                 self._bg[region] = fn[region]
+                absorbed = True
             else:
                 hist.append((g, count))
         self._ghost_hist = hist
+        if absorbed:
+            self._update_range()

@@ -1,0 +1,174 @@
+"""iter_detections / detect_to_dir on a small seeded capture, and each bad input's error."""
+
+from __future__ import annotations
+
+import json
+
+import av
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from truebox.generator.extract.frames import CorruptVideoError
+from truebox.generator.extract.front import (
+    DETECTIONS_FILE,
+    OVERLAY_FILE,
+    REGISTRATION_FILE,
+    RegistrationError,
+    detect_to_dir,
+    iter_detections,
+)
+from truebox.generator.geometry import apply_homography
+from truebox.generator.spec import load_spec, parse_spec
+
+W, H, PPM, FPS, N = 480, 288, 10.0, 10, 16
+
+
+def _plate(seed):
+    rng = np.random.default_rng(seed)
+    base = cv2.resize(rng.normal(0, 1, (H // 6, W // 6, 3)).astype(np.float32), (W, H), interpolation=cv2.INTER_CUBIC)
+    img = np.clip(100 + 16 * base + rng.normal(0, 3, (H, W, 3)), 0, 255).astype(np.uint8)
+    for _ in range(10):
+        p1 = tuple(int(v) for v in rng.integers(0, [W, H]))
+        p2 = tuple(int(v) for v in rng.integers(0, [W, H]))
+        cv2.line(img, p1, p2, (225, 225, 225), 2)
+    return img
+
+
+def _capture(root, seed=0, scene_seed=None, plate_scale=1.0):
+    """drone.mp4 (two cars driving, the drone drifting and turning), plate.png, capture.json."""
+    root.mkdir(parents=True, exist_ok=True)
+    plate = _plate(seed)
+    scene = plate if scene_seed is None else _plate(scene_seed)
+    cv2.imwrite(str(root / "plate.png"), cv2.resize(plate, None, fx=plate_scale, fy=plate_scale))
+    truth_H, truth_c = [], []
+    with av.open(str(root / "drone.mp4"), "w") as c:
+        s = c.add_stream("libx264", rate=FPS)
+        s.width, s.height = W, H
+        s.pix_fmt = "yuv420p"
+        s.options = {"preset": "ultrafast", "crf": "14"}
+        for i in range(N):
+            canvas = scene.copy()
+            cents = [(60 + 12 * i, 90), (420 - 9 * i, 200 - 1.5 * i)]
+            for (cx, cy), ang, col in zip(cents, (0, 10), ((215, 215, 220), (40, 40, 160))):
+                box = cv2.boxPoints(((cx, cy), (4.5 * PPM, 1.8 * PPM), ang))
+                cv2.fillConvexPoly(canvas, np.round(box).astype(np.int32), col)
+            a = np.deg2rad(1.5 * np.sin(i / 4))
+            Hpf = np.array([[np.cos(a), -np.sin(a), 3 * np.sin(i / 3)], [np.sin(a), np.cos(a), 2 * np.cos(i / 5)], [0, 0, 1]])
+            frame = cv2.warpPerspective(canvas, np.linalg.inv(Hpf), (W, H), borderMode=cv2.BORDER_REFLECT)
+            truth_H.append(Hpf)
+            truth_c.append(cents)
+            for p in s.encode(av.VideoFrame.from_ndarray(frame, format="bgr24")):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    doc = {"name": "t", "drone": {"video": "drone.mp4", "background": "plate.png"}, "ground": {"px_per_m": PPM}}
+    (root / "capture.json").write_text(json.dumps(doc))
+    return root / "capture.json", np.array(truth_H), np.array(truth_c)
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    return _capture(tmp_path_factory.mktemp("front") / "cap")
+
+
+def test_stream_registers_and_detects_every_frame(capture):
+    spec_path, truth_H, truth_c = capture
+    stream = iter_detections(load_spec(spec_path), progress=False)
+    g = np.stack(np.meshgrid(np.linspace(40, W - 40, 8), np.linspace(30, H - 30, 6)), -1).reshape(-1, 2)
+    n = 0
+    for d in stream:
+        i = d.frame.index
+        assert d.registration.ok, d.registration.reason
+        err = np.sqrt(np.mean(np.sum((apply_homography(d.registration.H_plate_from_frame, g) - apply_homography(truth_H[i], g)) ** 2, 1)))
+        assert err < 0.15, (i, err)
+        assert d.plate_image.shape == (H, W, 3) and d.valid_mask.shape == (H, W)
+        assert len(d.blobs) == 2, i
+        dist = np.linalg.norm(np.sort(d.blobs.centroid_px[:, 0])[:, None] - np.sort(truth_c[i][:, 0])[:, None], axis=1)
+        assert dist.max() < 4
+        n += 1
+    assert n == N and stream.bad_frames == [] and stream.stopped_early_at_s is None
+
+
+def test_detect_to_dir_writes_tables_and_overlay(capture, tmp_path):
+    spec_path, _, _ = capture
+    out = tmp_path / "out"
+    summary = detect_to_dir(load_spec(spec_path), out, overlay=True, progress=False)
+    assert summary["frames"] == N and summary["registered"] == N and summary["blobs"] == 2 * N
+    reg = pq.read_table(out / REGISTRATION_FILE)
+    assert reg.num_rows == N and reg.column("ok").to_pylist() == [True] * N
+    assert len(reg.column("H_plate_from_frame")[0].as_py()) == 9
+    det = pq.read_table(out / DETECTIONS_FILE)
+    assert det.num_rows == 2 * N
+    assert {"frame", "time_s", "blob", "box_xyxy_px", "area_m2", "length_m", "width_m", "touches_edge"} <= set(det.column_names)
+    lengths = det.column("length_m").to_numpy()
+    assert abs(np.median(lengths) - 4.5) < 0.75 and lengths.min() > 3.5 and lengths.max() < 6.5
+    with av.open(str(out / OVERLAY_FILE)) as c:
+        assert sum(1 for _ in c.decode(video=0)) == N
+    assert sorted(p.name for p in out.iterdir()) == sorted([REGISTRATION_FILE, DETECTIONS_FILE, OVERLAY_FILE])
+
+
+def test_plate_size_that_does_not_match_the_video(tmp_path):
+    spec_path, _, _ = _capture(tmp_path / "small", plate_scale=0.25)
+    with pytest.raises(ValueError, match=r"plate .*plate\.png is 120x72 px but video .*drone\.mp4 is 480x288"):
+        iter_detections(load_spec(spec_path), progress=False)
+
+
+def test_unregistrable_frames_are_named_and_nothing_is_left_behind(tmp_path):
+    spec_path, _, _ = _capture(tmp_path / "other", scene_seed=5)  # the video shows another scene
+    with pytest.raises(RegistrationError, match=r"frames could not be registered.*frames 0 \(0\.00 s"):
+        list(iter_detections(load_spec(spec_path), progress=False))
+    out = tmp_path / "out"
+    with pytest.raises(RegistrationError):
+        detect_to_dir(load_spec(spec_path), out, overlay=True, progress=False)
+    assert list(out.iterdir()) == []
+
+
+def test_missing_and_corrupt_video(capture, tmp_path):
+    spec_path, _, _ = capture
+    doc = json.loads(spec_path.read_text())
+    doc["drone"]["background"] = str(spec_path.parent / "plate.png")
+    doc["drone"]["video"] = str(tmp_path / "gone.mp4")
+    spec = parse_spec(doc, tmp_path / "capture.json", check_files=False)
+    with pytest.raises(FileNotFoundError, match="gone.mp4"):
+        iter_detections(spec, progress=False)
+    data = (spec_path.parent / "drone.mp4").read_bytes()
+    cut = tmp_path / "cut.mp4"
+    # moov is at the end of this file: cutting it leaves no index at all
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    doc["drone"]["video"] = str(cut)
+    spec = parse_spec(doc, tmp_path / "capture.json", check_files=False)
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match="cut.mp4"):
+        detect_to_dir(spec, out, progress=False)
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_truncated_stream_stops_cleanly_when_asked(capture, tmp_path):
+    spec_path, _, _ = capture
+    src = spec_path.parent / "drone.mp4"
+    fast = tmp_path / "fast.mp4"
+    with av.open(str(src)) as i, av.open(str(fast), "w", options={"movflags": "faststart"}) as o:
+        st = o.add_stream_from_template(i.streams.video[0])
+        for p in i.demux(i.streams.video[0]):
+            if p.dts is None:
+                continue
+            p.stream = st
+            o.mux(p)
+    data = fast.read_bytes()
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    doc = json.loads(spec_path.read_text())
+    doc["drone"]["background"] = str(spec_path.parent / "plate.png")
+    doc["drone"]["video"] = str(cut)
+    spec = parse_spec(doc, tmp_path / "capture.json", check_files=False)
+    with pytest.raises(CorruptVideoError, match=r"cut\.mp4.*last good frame"):
+        list(iter_detections(spec, progress=False))
+    stream = iter_detections(spec, progress=False, on_corrupt="stop")
+    got = [d.frame.index for d in stream]
+    assert 0 < len(got) < N and stream.stopped_early_at_s is not None
+    summary = detect_to_dir(spec, tmp_path / "out", progress=False, on_corrupt="stop")
+    assert summary["stopped_early_at_s"] == pytest.approx(stream.stopped_early_at_s)
+    meta = pq.read_metadata(tmp_path / "out" / REGISTRATION_FILE).metadata
+    assert float(meta[b"truebox.stopped_early_at_s"]) == pytest.approx(stream.stopped_early_at_s)
