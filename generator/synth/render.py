@@ -1,0 +1,399 @@
+"""Rendering: vehicles onto the world canvas (plate + margin), the drone view, the roadside view.
+
+The world canvas is the plate's pixel grid extended by a margin (so the
+hovering view never sees an empty border); ``H_canvas_from_plate`` is a pure
+translation. Vehicles are drawn with analytic, anti-aliased edges: each canvas
+pixel centre is mapped to body coordinates and its coverage is the clipped
+signed distance to the box edge, so the sub-pixel pose is in the pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from truebox.generator.geometry import apply_homography, box_corners
+from truebox.generator.synth.camera import RoadsideCamera
+from truebox.generator.synth.textures import PlateLayers, VehicleLook, edge_alpha, sensor_noise, smooth_noise
+
+__all__ = ["Pose", "WorldCanvas", "CloudShadow", "DroneRenderer", "RoadsideRenderer", "merge_rects"]
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A vehicle drawn at one instant: centre ``xy_m`` (2,), yaw, size and look."""
+
+    xy_m: np.ndarray
+    yaw_rad: float
+    length_m: float
+    width_m: float
+    height_m: float
+    look: VehicleLook
+
+
+@dataclass(frozen=True)
+class WorldCanvas:
+    """The canvas geometry: size ``(w, h)``, offset of the plate in it, and the ground map.
+
+    Attributes:
+        size: canvas ``(width, height)`` px.
+        offset_px: ``(ox, oy)``: plate pixel (0, 0) is canvas pixel (ox, oy).
+        H_plate_from_ground: ``(3, 3)``.
+    """
+
+    size: tuple[int, int]
+    offset_px: tuple[int, int]
+    H_plate_from_ground: np.ndarray
+
+    @property
+    def H_canvas_from_plate(self) -> np.ndarray:
+        return np.array([[1.0, 0.0, self.offset_px[0]], [0.0, 1.0, self.offset_px[1]], [0.0, 0.0, 1.0]])
+
+    @property
+    def H_canvas_from_ground(self) -> np.ndarray:
+        return self.H_canvas_from_plate @ self.H_plate_from_ground
+
+    @property
+    def H_ground_from_canvas(self) -> np.ndarray:
+        return np.linalg.inv(self.H_canvas_from_ground)
+
+
+def merge_rects(rects: list[tuple[int, int, int, int]]) -> list[tuple[int, int, int, int]]:
+    """Merge overlapping ``(x0, y0, x1, y1)`` rectangles until none overlap."""
+    out = [r for r in rects if r[2] > r[0] and r[3] > r[1]]
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(out)):
+            for j in range(i + 1, len(out)):
+                a, b = out[i], out[j]
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    out[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                    del out[j]
+                    changed = True
+                    break
+            if changed:
+                break
+    return out
+
+
+class CloudShadow:
+    """A slowly drifting soft cloud shadow over the ground (multiplicative, low resolution).
+
+    ``factor(t, H_target_from_canvas, size)`` returns the ``(h, w)`` float32
+    brightness factor in a target image (drone frame or roadside canvas).
+    """
+
+    def __init__(self, rng: np.random.Generator, canvas_size: tuple[int, int], m_per_px: float, depth: float = 0.28, speed_mps: float = 1.2):
+        self.scale = 8.0  # canvas px per cloud-map px
+        w, h = canvas_size
+        self.speed_px = speed_mps / m_per_px
+        ang = rng.uniform(0, 2 * np.pi)
+        self.dir = np.array([np.cos(ang), np.sin(ang)])
+        cw, ch = int(np.ceil(w / self.scale)) + 1, int(np.ceil(h / self.scale)) + 1
+        field = smooth_noise(rng, (ch * 2, cw * 2), cell_px=max(4.0, 25.0 / (m_per_px * self.scale)), octaves=3)
+        cover = np.clip((field - 0.1) * 2.5, 0.0, 1.0)
+        self.map = (1.0 - depth * cv2.GaussianBlur(cover, (0, 0), 3.0)).astype(np.float32)
+        self.origin = np.array([cw * 0.5, ch * 0.5])
+
+    def factor(self, t: float, H_target_from_canvas: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        shift = self.origin - self.dir * self.speed_px * t / self.scale
+        # canvas px -> cloud-map px: scale down and shift with the wind
+        M = np.array([[1 / self.scale, 0, shift[0]], [0, 1 / self.scale, shift[1]], [0, 0, 1.0]])
+        small = (max(size[0] // 8, 2), max(size[1] // 8, 2))
+        S = np.diag([size[0] / small[0], size[1] / small[1], 1.0])
+        H_map_from_small = M @ np.linalg.inv(H_target_from_canvas) @ S
+        low = cv2.warpPerspective(self.map, H_map_from_small, small, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REFLECT)
+        return cv2.resize(low, size, interpolation=cv2.INTER_LINEAR)
+
+
+def _body_coords(canvas: WorldCanvas, rect: tuple[int, int, int, int], xy_m: np.ndarray, yaw: float):
+    """Body coordinates (a ahead, b left, metres) of the pixel centres in ``rect``, and metres per px there."""
+    x0, y0, x1, y1 = rect
+    u, v = np.meshgrid(np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64))
+    g = apply_homography(canvas.H_ground_from_canvas, np.stack([u, v], axis=-1))
+    dx, dy = g[..., 0] - xy_m[0], g[..., 1] - xy_m[1]
+    c, s = np.cos(yaw), np.sin(yaw)
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _rect_of(points_canvas: np.ndarray, size: tuple[int, int], pad: int = 3) -> tuple[int, int, int, int] | None:
+    lo = np.floor(np.nanmin(points_canvas, axis=0)).astype(int) - pad
+    hi = np.ceil(np.nanmax(points_canvas, axis=0)).astype(int) + pad + 1
+    x0, y0 = max(lo[0], 0), max(lo[1], 0)
+    x1, y1 = min(hi[0], size[0]), min(hi[1], size[1])
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+class DroneRenderer:
+    """Composites vehicles on the plate and renders the hovering drone's frame.
+
+    Settings (canvas, layers, shadow direction, noise) go to ``__init__``;
+    ``render(t, poses, H_frame_from_plate, rng)`` makes one BGR uint8 frame.
+    """
+
+    def __init__(
+        self,
+        canvas: WorldCanvas,
+        layers: PlateLayers,
+        frame_size: tuple[int, int],
+        m_per_px: float,
+        sun_offset_per_m: tuple[float, float],
+        cloud: CloudShadow | None,
+        noise_sigma: float = 2.2,
+    ):
+        self.canvas = canvas
+        self.layers = layers
+        self.background = layers.composite()
+        self.frame_size = frame_size
+        self.m_per_px = m_per_px
+        self.sun = np.asarray(sun_offset_per_m, dtype=np.float64)
+        self.cloud = cloud
+        self.noise_sigma = noise_sigma
+
+    def shadow_rect(self, p: Pose) -> tuple[int, int, int, int] | None:
+        corners = box_corners(p.xy_m[None], p.yaw_rad, p.length_m + 0.6, p.width_m + 0.6)[0]
+        pts = np.concatenate([corners, corners + self.sun * p.height_m])
+        return _rect_of(apply_homography(self.canvas.H_canvas_from_ground, pts), self.canvas.size)
+
+    def draw_shadow(self, img: np.ndarray, rect, p: Pose, strength: float = 0.5) -> None:
+        """Darken ``img`` (float32, the ``rect``-sized region) under the swept footprint of the vehicle's box (soft)."""
+        x0, y0, x1, y1 = rect
+        cover = np.zeros((y1 - y0, x1 - x0), np.float32)
+        soft = 0.12 + 0.03 * p.height_m
+        for f in np.linspace(0.0, 1.0, 6):
+            off = self.sun * p.height_m * f * (0.85 if f > 0 else 0.0)
+            a, b = _body_coords(self.canvas, rect, p.xy_m + off, p.yaw_rad)
+            d = np.minimum(p.length_m / 2 - 0.05 - np.abs(a), p.width_m / 2 - 0.05 - np.abs(b))
+            cover = np.maximum(cover, edge_alpha(d / soft - 0.5) if soft > 0 else (d > 0).astype(np.float32))
+        img *= (1.0 - strength * cover)[..., None]
+
+    def body_rect(self, p: Pose) -> tuple[int, int, int, int] | None:
+        corners = box_corners(p.xy_m[None], p.yaw_rad, p.length_m, p.width_m)[0]
+        return _rect_of(apply_homography(self.canvas.H_canvas_from_ground, corners), self.canvas.size)
+
+    def draw_body(self, img: np.ndarray, rect, p: Pose) -> None:
+        """Paint the vehicle's top view into ``img`` (float32, the ``rect``-sized region) with anti-aliased box edges."""
+        x0, y0, x1, y1 = rect
+        a, b = _body_coords(self.canvas, rect, p.xy_m, p.yaw_rad)
+        mpp = self.m_per_px
+        d = np.minimum(p.length_m / 2 - np.abs(a), p.width_m / 2 - np.abs(b))
+        alpha = edge_alpha(d / mpp)
+        cx, cy = p.look.centre_px
+        mx = (a / p.look.m_per_px + cx).astype(np.float32)
+        my = (cy - b / p.look.m_per_px).astype(np.float32)
+        # the sprite is sampled with a pre-blur matched to the plate resolution
+        k = p.look.m_per_px / mpp
+        sprite = p.look.sprite
+        if k < 0.7:
+            sigma = 0.5 / k
+            sprite = cv2.GaussianBlur(sprite, (0, 0), sigma)
+        col = cv2.remap(sprite, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+        img *= (1.0 - alpha)[..., None]
+        img += col * alpha[..., None]
+
+    def compose(self, t: float, poses: list[Pose], extra: list[tuple[np.ndarray, float]] = ()) -> np.ndarray:
+        """World canvas with the vehicles (and round distractors ``(xy_m, radius_m)``) at time ``t``, uint8."""
+        canvas = self.background.copy()
+        rects = []
+        items = []
+        for p in poses:
+            sr, br = self.shadow_rect(p), self.body_rect(p)
+            if sr is None and br is None:
+                continue
+            items.append((p, sr, br))
+            rects += [r for r in (sr, br) if r is not None]
+        for xy, r_m in extra:
+            pr = _rect_of(apply_homography(self.canvas.H_canvas_from_ground, np.array([xy - 1.2 * r_m, xy + 1.2 * r_m, xy + self.sun * 1.7 + r_m])), self.canvas.size)
+            if pr is not None:
+                rects.append(pr)
+        if not rects:
+            return canvas
+        for (x0, y0, x1, y1) in merge_rects(rects):
+            region = self.layers.ground[y0:y1, x0:x1].astype(np.float32)
+            self._draw_in(region, (x0, y0, x1, y1), items, extra)
+            a = self.layers.tree_alpha[y0:y1, x0:x1, None]
+            region = region * (1.0 - a) + self.layers.tree_bgr[y0:y1, x0:x1].astype(np.float32) * a
+            canvas[y0:y1, x0:x1] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
+        return canvas
+
+    def _draw_in(self, region: np.ndarray, rect, items, extra) -> None:
+        """Draw shadows then bodies of everything touching ``rect`` into ``region`` (float32, rect-sized)."""
+        X0, Y0, X1, Y1 = rect
+
+        def clip(r):
+            if r is None:
+                return None
+            x0, y0, x1, y1 = max(r[0], X0), max(r[1], Y0), min(r[2], X1), min(r[3], Y1)
+            return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+        view = _Offset(region, X0, Y0)
+        for p, sr, _ in items:
+            r = clip(sr)
+            if r is not None:
+                self.draw_shadow(view.at(r), r, p)
+        for xy, r_m in extra:
+            self._draw_walker(view, clip, xy, r_m)
+        for p, _, br in items:
+            r = clip(br)
+            if r is not None:
+                self.draw_body(view.at(r), r, p)
+
+    def _draw_walker(self, view, clip, xy, r_m) -> None:
+        pts = np.array([xy - 1.2 * r_m, xy + 1.2 * r_m, xy + self.sun * 1.7 + r_m, xy + self.sun * 1.7 - r_m])
+        r = clip(_rect_of(apply_homography(self.canvas.H_canvas_from_ground, pts), self.canvas.size))
+        if r is None:
+            return
+        sub = view.at(r)
+        x0, y0, x1, y1 = r
+        for centre, rad, mode in ((xy + self.sun * 1.0, r_m * 0.8, "shadow"), (xy, r_m, "body"), (xy, r_m * 0.45, "head")):
+            a, b = _body_coords(self.canvas, r, centre, 0.0)
+            al = edge_alpha((rad - np.hypot(a, b)) / self.m_per_px)[..., None]
+            if mode == "shadow":
+                sub *= 1.0 - 0.45 * al
+            elif mode == "body":
+                sub[...] = sub * (1 - al) + np.float32(150) * al
+            else:
+                sub[...] = sub * (1 - al) + np.float32(35) * al
+
+    def render(self, t: float, poses: list[Pose], H_frame_from_plate: np.ndarray, rng: np.random.Generator, extra=()) -> np.ndarray:
+        """The drone frame at time ``t``: composite, warp by the hover homography, cloud, noise. ``(h, w, 3)`` uint8."""
+        canvas = self.compose(t, poses, extra)
+        H = H_frame_from_plate @ np.linalg.inv(self.canvas.H_canvas_from_plate)
+        frame = cv2.warpPerspective(canvas, H, self.frame_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        out = frame.astype(np.float32)
+        if self.cloud is not None:
+            out *= self.cloud.factor(t, H, self.frame_size)[..., None]
+        out += sensor_noise(rng, out.shape, self.noise_sigma)
+        return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+
+
+class _Offset:
+    """A rect-sized float32 array addressed in canvas coordinates."""
+
+    def __init__(self, arr: np.ndarray, x0: int, y0: int):
+        self.arr, self.x0, self.y0 = arr, x0, y0
+
+    def at(self, r):
+        x0, y0, x1, y1 = r
+        return self.arr[y0 - self.y0 : y1 - self.y0, x0 - self.x0 : x1 - self.x0]
+
+
+class RoadsideRenderer:
+    """Renders the roadside camera: ground plane by homography, vehicles as shaded cuboids, lens distortion.
+
+    ``render(t, poses, rng)`` returns the raw (distorted) ``(h, w, 3)`` uint8 frame.
+    """
+
+    def __init__(self, camera: RoadsideCamera, canvas: WorldCanvas, drone: DroneRenderer, cloud: CloudShadow | None, noise_sigma: float = 2.0):
+        self.cam = camera
+        self.canvas = canvas
+        self.drone = drone
+        self.cloud = cloud
+        self.noise_sigma = noise_sigma
+        w, h = camera.size
+        self.map_x, self.map_y, self.K_pad = camera.undistort_map(pad_px=0)
+        lo = np.floor(min(self.map_x.min(), 0.0)), np.floor(min(self.map_y.min(), 0.0))
+        hi = np.ceil(max(self.map_x.max(), w)), np.ceil(max(self.map_y.max(), h))
+        self.pad = (int(-lo[0]) + 2, int(-lo[1]) + 2)
+        self.map_x += self.pad[0]
+        self.map_y += self.pad[1]
+        self.K_pad = camera.K.copy()
+        self.K_pad[0, 2] += self.pad[0]
+        self.K_pad[1, 2] += self.pad[1]
+        self.ext_size = (int(hi[0] - lo[0]) + 4, int(hi[1] - lo[1]) + 4)
+        Hg = self.K_pad @ np.column_stack([camera.R[:, 0], camera.R[:, 1], camera.t])
+        self.H_ext_from_canvas = Hg @ canvas.H_ground_from_canvas
+        # sky / far field: pixels whose ray misses the ground in front of the camera, or lands far away
+        ew, eh = self.ext_size
+        u, v = np.meshgrid(np.arange(ew, dtype=np.float64), np.arange(eh, dtype=np.float64))
+        g = apply_homography(np.linalg.inv(Hg), np.stack([u, v], axis=-1))
+        rays = np.stack([(u - self.K_pad[0, 2]) / self.K_pad[0, 0], (v - self.K_pad[1, 2]) / self.K_pad[1, 1], np.ones_like(u)], -1)
+        down = (rays @ camera.R)[..., 2] < -1e-3
+        dist = np.hypot(g[..., 0] - camera.centre_m[0], g[..., 1] - camera.centre_m[1])
+        cpx = apply_homography(canvas.H_canvas_from_ground, g)
+        inside = (cpx[..., 0] >= 0) & (cpx[..., 1] >= 0) & (cpx[..., 0] < canvas.size[0] - 1) & (cpx[..., 1] < canvas.size[1] - 1)
+        self.ground_mask = (down & inside & (dist < 400)).astype(np.float32)
+        self.ground_mask = cv2.GaussianBlur(self.ground_mask, (0, 0), 1.0)
+        sky = np.empty((eh, ew, 3), np.float32)
+        elev = np.clip((rays @ camera.R)[..., 2] / np.linalg.norm(rays, axis=-1), -1, 1)
+        sky[...] = np.array([235, 215, 200], np.float32) * (1 - elev[..., None]) + np.array([200, 150, 110], np.float32) * elev[..., None]
+        haze = np.array([120, 135, 130], np.float32)
+        self.sky_term = (np.where(down[..., None], haze, sky) * (1.0 - self.ground_mask[..., None])).astype(np.float32)
+
+    def _faces(self, p: Pose):
+        base = box_corners(p.xy_m[None], p.yaw_rad, p.length_m, p.width_m)[0]
+        pts = np.concatenate([np.column_stack([base, np.zeros(4)]), np.column_stack([base, np.full(4, p.height_m)])])
+        return pts
+
+    def render(self, t: float, poses: list[Pose], rng: np.random.Generator) -> np.ndarray:
+        """The raw roadside frame at drone-clock time ``t``."""
+        ground = self.drone.layers.ground.copy()
+        for p in poses:  # vehicle shadows on the ground plane, drawn only where they fall
+            r = self.drone.shadow_rect(p)
+            if r is not None:
+                x0, y0, x1, y1 = r
+                patch = ground[y0:y1, x0:x1].astype(np.float32)
+                self.drone.draw_shadow(patch, r, p)
+                ground[y0:y1, x0:x1] = np.clip(patch + 0.5, 0, 255).astype(np.uint8)
+        img = cv2.warpPerspective(ground, self.H_ext_from_canvas, self.ext_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        img = img.astype(np.float32)
+        if self.cloud is not None:
+            img *= (self.cloud.factor(t, self.H_ext_from_canvas, self.ext_size) * self.ground_mask)[..., None]
+        else:
+            img *= self.ground_mask[..., None]
+        img += self.sky_term
+        centre = self.cam.centre_m
+        order = sorted(poses, key=lambda p: -float(np.hypot(*(p.xy_m - centre[:2]))))
+        for p in order:
+            self._draw_cuboid(img, p)
+        raw = cv2.remap(img, self.map_x, self.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        raw += sensor_noise(rng, raw.shape, self.noise_sigma)
+        return np.clip(raw + 0.5, 0, 255).astype(np.uint8)
+
+    def _draw_cuboid(self, img: np.ndarray, p: Pose) -> None:
+        pts = self._faces(p)
+        pc = pts @ self.cam.R.T + self.cam.t
+        if (pc[:, 2] < 0.5).any():
+            return
+        uv = (pc[:, :2] / pc[:, 2:3]) @ self.K_pad[:2, :2].T + self.K_pad[:2, 2]
+        ew, eh = self.ext_size
+        if uv[:, 0].max() < 0 or uv[:, 1].max() < 0 or uv[:, 0].min() >= ew or uv[:, 1].min() >= eh:
+            return
+        c = self.cam.centre_m
+        body = p.look.body_bgr.astype(np.float32)
+        glass = p.look.window_bgr.astype(np.float32)
+        # faces: indices into the 8 corners (FL FR RR RL bottom, then top), outward normal, shade
+        fwd = np.array([np.cos(p.yaw_rad), np.sin(p.yaw_rad), 0.0])
+        left = np.array([-fwd[1], fwd[0], 0.0])
+        faces = [
+            ((0, 1, 5, 4), fwd, 0.85, "front"),
+            ((2, 3, 7, 6), -fwd, 0.75, "rear"),
+            ((3, 0, 4, 7), left, 0.7, "side"),
+            ((1, 2, 6, 5), -left, 0.65, "side"),
+            ((4, 5, 6, 7), np.array([0.0, 0.0, 1.0]), 1.0, "top"),
+        ]
+        shift = 4
+        for idx, normal, shade, kind in faces:
+            centre_f = pts[list(idx)].mean(axis=0)
+            if np.dot(normal, c - centre_f) <= 0:
+                continue
+            quad = uv[list(idx)]
+            cv2.fillConvexPoly(img, np.round(quad * (1 << shift)).astype(np.int32), (body * shade).tolist(), cv2.LINE_AA, shift)
+            if kind in ("front", "rear", "side"):
+                # glass band in the upper part, dark wheel band at the bottom
+                b0, b1, t0, t1 = quad[0], quad[1], quad[3], quad[2]
+                lo_f, hi_f = (0.55, 0.9) if kind != "side" or p.height_m < 2.5 else (0.6, 0.85)
+                inset = 0.08 if kind != "side" else 0.12
+                def lerp(f_len, f_h):
+                    bottom = b0 + (b1 - b0) * f_len
+                    top = t0 + (t1 - t0) * f_len
+                    return bottom + (top - bottom) * f_h
+                win = np.array([lerp(inset, lo_f), lerp(1 - inset, lo_f), lerp(1 - inset, hi_f), lerp(inset, hi_f)])
+                cv2.fillConvexPoly(img, np.round(win * (1 << shift)).astype(np.int32), (glass * (shade + 0.2)).tolist(), cv2.LINE_AA, shift)
+                wheel = np.array([lerp(0.0, 0.0), lerp(1.0, 0.0), lerp(1.0, 0.18), lerp(0.0, 0.18)])
+                cv2.fillConvexPoly(img, np.round(wheel * (1 << shift)).astype(np.int32), (20.0, 20.0, 22.0), cv2.LINE_AA, shift)

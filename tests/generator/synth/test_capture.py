@@ -1,0 +1,207 @@
+import csv
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from truebox.generator.geometry import apply_homography, box_corners, wrap_angle
+from truebox.generator.spec import load_spec
+from truebox.generator.synth import load_truth, load_truth_frames, render_capture
+from truebox.schemas import tracks as T
+
+TINY = dict(size=(192, 108), seconds=0.6, fps=20.0, roadside=False, gps=False, preset="ultrafast")
+
+
+@pytest.mark.parametrize("fixture", ["synth_capture_small", "synth_random_small"])
+def test_capture_spec_is_valid(request, fixture):
+    path = request.getfixturevalue(fixture)
+    spec = load_spec(path)
+    assert spec.truth is not None and spec.truth.is_file()
+    assert spec.seed is not None
+    assert spec.roadside is not None and spec.roadside.truth.is_file()
+    assert spec.roadside.correspondences.shape[0] >= 13
+    assert spec.drone.background.is_file() and spec.drone.video.is_file()
+    gm = spec.ground.ground_map()
+    assert gm.residuals_m.max() < 1e-6
+
+
+def test_truth_corners_are_pose_and_size_through_the_ground_map(synth_capture_small):
+    spec = load_spec(synth_capture_small)
+    gm = spec.ground.ground_map()
+    tb = load_truth(synth_capture_small).to_pandas()
+    assert set(tb["class"]) == {"truck", "car"}
+    truck = tb[tb["class"] == "truck"]
+    assert truck["length_m"].iloc[0] == pytest.approx(10.5)
+    corners_g = box_corners(tb[[T.X_M, T.Y_M]].to_numpy(), tb[T.YAW_RAD].to_numpy(), tb[T.LENGTH_M].to_numpy(), tb[T.WIDTH_M].to_numpy())
+    expect = gm.to_plate(corners_g).reshape(-1, 8)
+    got = np.stack(tb[T.CORNERS_PX].to_numpy())
+    np.testing.assert_allclose(got, expect, atol=1e-6)
+    np.testing.assert_allclose(tb[[T.CENTER_U_PX, T.CENTER_V_PX]].to_numpy(), gm.to_plate(tb[[T.X_M, T.Y_M]].to_numpy()), atol=1e-6)
+    # FL is ahead-left of the centre: positive along the yaw, positive across it
+    fl = gm.to_ground(got[:, 0:2]) - tb[[T.X_M, T.Y_M]].to_numpy()
+    yaw = tb[T.YAW_RAD].to_numpy()
+    assert ((fl[:, 0] * np.cos(yaw) + fl[:, 1] * np.sin(yaw)) > 0).all()
+    assert ((-fl[:, 0] * np.sin(yaw) + fl[:, 1] * np.cos(yaw)) > 0).all()
+
+
+def test_truth_kinematics_are_consistent(synth_capture_small):
+    spec = load_spec(synth_capture_small)
+    tb = load_truth(synth_capture_small).to_pandas()
+    truck = tb[tb[T.TRACK_ID] == 1].sort_values(T.FRAME)
+    t = truck[T.TIME_S].to_numpy()
+    for p in ("", "T_", "R_"):
+        x, y = truck[p + T.X_M].to_numpy(), truck[p + T.Y_M].to_numpy()
+        vx, vy = truck[p + T.VX_MPS].to_numpy(), truck[p + T.VY_MPS].to_numpy()
+        # central differences of position at 30 fps agree with the exact velocity to O(dt^2)
+        np.testing.assert_allclose(np.gradient(x, t)[1:-1], vx[1:-1], atol=0.03)
+        np.testing.assert_allclose(np.gradient(y, t)[1:-1], vy[1:-1], atol=0.03)
+        np.testing.assert_allclose(truck[p + T.SPEED_MPS], np.hypot(vx, vy), atol=1e-12)
+        np.testing.assert_allclose(truck[p + T.V_LON_MPS], truck[T.V_LON_MPS], atol=1e-9)
+        heading = np.arctan2(vy, vx)
+        np.testing.assert_allclose(wrap_angle(truck[p + T.SLIP_RAD] - (heading - truck[T.YAW_RAD])), 0.0, atol=1e-9)
+    yaw = np.unwrap(truck[T.YAW_RAD].to_numpy())
+    np.testing.assert_allclose(np.gradient(yaw, t)[1:-1], truck[T.YAW_RATE_RADPS].to_numpy()[1:-1], atol=2e-3)
+    assert truck[T.YAW_RATE_RADPS].max() > 0.1  # the capture holds part of the left turn
+    # reference points sit at their offsets along the body axis
+    off = spec.vehicles.reference_points["T"]
+    np.testing.assert_allclose(truck["T_x_m"], truck[T.X_M] + off * np.cos(truck[T.YAW_RAD]), atol=1e-9)
+    # the standing car: zero speed, heading and slip undefined
+    car = tb[tb[T.CLASS] == "car"]
+    assert (car[T.SPEED_MPS] == 0).all() and car[T.HEADING_RAD].isna().all() and car[T.SLIP_RAD].isna().all()
+
+
+def test_truth_schema_and_frames_table(synth_capture_small):
+    tbl = load_truth(synth_capture_small)
+    spec = load_spec(synth_capture_small)
+    assert tbl.schema.equals(T.tracks_schema(list(spec.vehicles.reference_points)), check_metadata=False)
+    frames = load_truth_frames(synth_capture_small)
+    assert frames.num_rows == 75
+    H0 = np.asarray(frames.column("H_plate_from_frame")[0].as_py()).reshape(3, 3)
+    np.testing.assert_allclose(H0, np.eye(3), atol=1e-12)
+    Hs = np.stack([np.asarray(h).reshape(3, 3) for h in frames.column("H_plate_from_frame").to_pylist()])
+    shift = np.abs(apply_homography(Hs[-1], np.array([[320.0, 180.0]])) - [320.0, 180.0]).max()
+    assert 0.0 < shift < 40.0  # the drone hovers: it drifts, a little
+
+
+def test_drone_video_decodes_with_exact_timestamps(synth_capture_small):
+    import av
+
+    spec = load_spec(synth_capture_small)
+    with av.open(str(spec.drone.video)) as c:
+        st = c.streams.video[0]
+        assert (st.codec_context.name, st.width, st.height) == ("h264", 640, 360)
+        times = [float(f.time) for f in c.decode(video=0)]
+    assert len(times) == 75
+    np.testing.assert_allclose(times, np.arange(75) / 30.0, atol=1e-6)
+
+
+def test_dropped_frames_leave_gaps(tmp_path):
+    import av
+
+    path = render_capture("mcity", tmp_path, seed=5, dropped_frames=0.2, **TINY)
+    frames = load_truth_frames(path).to_pandas()
+    dropped = frames["dropped"].to_numpy()
+    assert dropped.any() and not dropped[0]
+    tb = load_truth(path).to_pandas()
+    assert not set(tb[T.FRAME]) & set(frames.loc[dropped, "frame"])
+    np.testing.assert_allclose(tb[T.TIME_S], tb[T.FRAME] / 20.0, atol=1e-12)
+    with av.open(str(path.parent / "drone.mp4")) as c:
+        idx = [round(float(f.time) * 20.0) for f in c.decode(video=0)]
+    assert idx == frames.loc[~dropped, "frame"].tolist()
+
+
+def test_same_seed_same_truth_bytes_other_seed_differs(tmp_path):
+    a = render_capture("random", tmp_path / "a", seed=11, n_vehicles=3, **TINY)
+    b = render_capture("random", tmp_path / "b", seed=11, n_vehicles=3, **TINY)
+    c = render_capture("random", tmp_path / "c", seed=12, n_vehicles=3, **TINY)
+    ta, tb, tc = ((p.parent / "truth.parquet").read_bytes() for p in (a, b, c))
+    assert ta == tb
+    assert ta != tc
+    assert (a.parent / "truth_frames.parquet").read_bytes() == (b.parent / "truth_frames.parquet").read_bytes()
+
+
+def test_gps_log_parses_and_tracks_the_reference_point(synth_capture_small):
+    import pymap3d
+
+    spec = load_spec(synth_capture_small)
+    truth = json.loads((spec.root / "gps_truth.json").read_text())
+    with open(spec.gps.file, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["time_s", "lat", "lon", "speed_mps", "heading_deg", "fix"]
+    t = np.array([float(r["time_s"]) for r in rows])
+    np.testing.assert_allclose(np.diff(t), 0.1, atol=1e-6)
+    lat, lon = np.array([float(r["lat"]) for r in rows]), np.array([float(r["lon"]) for r in rows])
+    e, n, _ = pymap3d.geodetic2enu(lat, lon, 0.0, spec.gps.origin_lat, spec.gps.origin_lon, 0.0)
+    err = np.stack([e, n], -1) - np.asarray(truth["true_xy_m"]) - np.asarray(truth["drift_m"])
+    assert np.abs(err).max() < 6 * truth["sigma_m"]
+    # the truth at the drone frame nearest a GPS sample agrees with it
+    tb = load_truth(synth_capture_small).to_pandas()
+    truck = tb[tb[T.TRACK_ID] == truth["track_id"]]
+    drone_t = t - truth["clock_offset_s"]
+    inside = (drone_t > truck[T.TIME_S].min()) & (drone_t < truck[T.TIME_S].max())
+    x_at = np.interp(drone_t[inside], truck[T.TIME_S], truck["T_x_m"])
+    np.testing.assert_allclose(x_at, np.asarray(truth["true_xy_m"])[inside, 0], atol=0.02)
+
+
+def test_roadside_truth_reprojects_correspondences(synth_capture_small):
+    import cv2
+
+    spec = load_spec(synth_capture_small)
+    rt = json.loads(spec.roadside.truth.read_text())
+    K, dist = np.asarray(rt["K"]), np.asarray(rt["distortion"])
+    np.testing.assert_allclose(K, spec.roadside.K)
+    H = np.asarray(rt["H_road_undistorted_from_plate"])
+    corr = spec.roadside.correspondences
+    und = cv2.undistortPoints(corr[:, None, 2:4], K, dist, P=K).reshape(-1, 2)
+    err = np.linalg.norm(apply_homography(H, corr[:, :2]) - und, axis=1)
+    bad = rt["misclick_index"]
+    good = np.ones(len(corr), bool)
+    if bad is not None:
+        good[bad] = False
+        assert err[bad] > 15.0
+    assert np.median(err[good]) < 2.5 and err[good].max() < 6.0
+    # H is K [r1 r2 t] times the ground map: the camera pose reproduces it
+    R, t = np.asarray(rt["R_cam_from_world"]), np.asarray(rt["t_cam_from_world"])
+    gm = spec.ground.ground_map()
+    Hpose = K @ np.column_stack([R[:, 0], R[:, 1], t]) @ gm.H_ground_from_plate
+    np.testing.assert_allclose(Hpose / Hpose[2, 2], H, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(rt["camera_centre_m"]), -R.T @ t, atol=1e-9)
+    assert 6.0 <= rt["camera_centre_m"][2] <= 10.0
+
+
+def test_roadside_video_decodes(synth_random_small):
+    import av
+
+    spec = load_spec(synth_random_small)
+    with av.open(str(spec.roadside.video)) as c:
+        frames = [f.to_ndarray(format="bgr24") for f in c.decode(video=0)]
+    assert len(frames) == int(2.5 * 30)
+    assert frames[0].shape == (360, 640, 3)
+    assert frames[0].std() > 10  # a scene, not a blank
+
+
+def test_random_scene_has_the_promised_situations(synth_random_small):
+    tb = load_truth(synth_random_small).to_pandas()
+    assert tb[T.TRACK_ID].nunique() >= 4
+    speeds = tb.groupby(T.TRACK_ID)[T.SPEED_MPS]
+    assert (speeds.min() < 0.05).any()  # someone stands still
+    # two vehicles side by side: same frame, lateral gap of about a lane, no overlap
+    f = tb[tb[T.FRAME] == tb[T.FRAME].min()].set_index(T.TRACK_ID)
+    d = np.hypot(f.loc[1, T.X_M] - f.loc[2, T.X_M], f.loc[1, T.Y_M] - f.loc[2, T.Y_M])
+    assert 2.5 < d < 4.5
+    assert tb[T.TRUNCATED].any()  # vehicles enter or leave the view
+
+
+def test_bad_arguments_name_the_problem(tmp_path):
+    with pytest.raises(ValueError, match="unknown scenario 'nope'"):
+        render_capture("nope", tmp_path)
+    with pytest.raises(ValueError, match="dropped_frames"):
+        render_capture("mcity", tmp_path, dropped_frames=0.9)
+    with pytest.raises(ValueError, match="unknown scenario setting"):
+        render_capture("mcity", tmp_path, wheels=3)
+
+
+def test_truth_metadata_records_seed(synth_capture_small):
+    meta = pq.read_schema(synth_capture_small.parent / "truth.parquet").metadata
+    assert meta[b"truebox.synth.seed"] == b"7"
