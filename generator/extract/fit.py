@@ -193,6 +193,10 @@ class OrientedBoxFitter:
         template_frames: aligned frames averaged into a template before it is frozen.
         huber: robust threshold on the normalised residual.
         occluded_inliers: fraction of template pixels agreeing below which a box is flagged occluded.
+        min_inliers: fraction below which the vehicle counts as hidden (no box).
+        inlier_threshold: normalised residual above which a template pixel disagrees (hidden).
+        hidden_max_turn_deg: a partly hidden vehicle's box may turn at most this far from
+            the motion prediction (and move a quarter width), else it counts as hidden.
         shadow_ratio: ``(lo, hi)`` of image / background brightness that counts as shadow
             (when a background is given).
         stable_area: relative blob-area change between two frames below which a
@@ -209,7 +213,10 @@ class OrientedBoxFitter:
         confident_score: float = 0.8,
         template_frames: int = 8,
         huber: float = 1.2,
-        occluded_inliers: float = 0.85,
+        occluded_inliers: float = 0.93,
+        min_inliers: float = 0.4,
+        hidden_max_turn_deg: float = 3.0,
+        inlier_threshold: float = 1.5,
         shadow_ratio: tuple[float, float] = (0.35, 0.85),
         stable_area: float = 0.08,
         mask_grow_px: int = 0,
@@ -222,6 +229,9 @@ class OrientedBoxFitter:
         self.template_frames = int(template_frames)
         self.huber = float(huber)
         self.occluded_inliers = float(occluded_inliers)
+        self.min_inliers = float(min_inliers)
+        self.hidden_max_turn_deg = float(hidden_max_turn_deg)
+        self.inlier_threshold = float(inlier_threshold)
         self.shadow_ratio = shadow_ratio
         self.stable_area = float(stable_area)
         self.mask_grow_px = int(mask_grow_px)
@@ -270,6 +280,7 @@ class OrientedBoxFitter:
         coarse = coarse_boxes(blobs)
         label = _blob_label_lookup(blobs, (H, W))
         out: list[tuple] = []
+        lost: list[tuple] = []
         claimed = np.zeros(len(blobs), bool)
         n_prior = 0 if priors is None else len(priors.track_id)
         alive = set()
@@ -299,10 +310,14 @@ class OrientedBoxFitter:
                 c0 = coarse.center_px[bi]
                 f0 = f
             res = self._align(gray, tpl, c0, float(_angle_of(f0)), valid_mask)
-            if res is None:
+            if res is None or res[2] < self.min_score or res[3] < self.min_inliers:
+                # lost for now (hidden, or gone): its blobs' pieces must not start new tracks
+                lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
                 continue
             c, a, score, inliers, truncated = res
-            if score < self.min_score:
+            if inliers < self.occluded_inliers and not self._agrees(c, a, c0, float(_angle_of(f0)), tpl):
+                # a mostly hidden vehicle may slide along what is left of it: trust only what the motion allows
+                lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
                 continue
             bi = label(c)
             if bi >= 0:
@@ -311,9 +326,10 @@ class OrientedBoxFitter:
             out.append((c, _unit(a), tpl.coarse.length_px, tpl.coarse.width_px, score, truncated, occluded, bi))
             if score >= self.confident_score and not occluded and not truncated:
                 self._learn(tid, tpl, gray, bg, c, a, blobs, bi, priors, k)
-        # Claim blobs mostly covered by the found boxes (a merged blob is split by them).
+        # Claim blobs mostly covered by the found boxes (a merged blob is split by them)
+        # or by the predicted boxes of tracks hidden this frame.
         for i in np.flatnonzero(~claimed):
-            if _covered_fraction(blobs, i, out) > 0.5:
+            if _covered_fraction(blobs, i, out + lost) > 0.5:
                 claimed[i] = True
         for i in np.flatnonzero(~claimed):
             out.append((coarse.center_px[i], coarse.forward_px[i], coarse.length_px[i], coarse.width_px[i], 0.0,
@@ -331,9 +347,11 @@ class OrientedBoxFitter:
         L, Wd = float(length), float(width)
         if L < 4 or Wd < 3:
             return None
-        m = self.margin_px
-        w = int(np.ceil(L)) + 2 * m
-        h = int(np.ceil(Wd)) + 2 * m
+        # generous borders: the first cut may see only part of the body (shadow, tree), the size estimate needs room
+        mx = self.margin_px + int(np.ceil(0.25 * L))
+        my = self.margin_px + int(np.ceil(0.25 * Wd))
+        w = int(np.ceil(L)) + 2 * mx
+        h = int(np.ceil(Wd)) + 2 * my
         w += (w + 1) % 2  # odd sizes: the centre is a pixel centre
         h += (h + 1) % 2
         a = float(_angle_of(forward))
@@ -381,6 +399,7 @@ class OrientedBoxFitter:
         H, W = gray.shape
         c = np.array(center, dtype=np.float64)
         a = float(angle)
+        wts_prev = np.ones(int(tpl.mask.sum()))
         for lev in tpl.levels:
             for _ in range(self.max_iterations):
                 A = tpl.affine(c, a)
@@ -393,10 +412,13 @@ class OrientedBoxFitter:
                 ok = self._inside(A, tpl, rr, cc, (H, W), valid_mask)
                 if ok.sum() < 0.25 * ok.size:
                     return None
-                mu, sd = vals[ok].mean(), vals[ok].std() + 1e-6
+                wn = wts_prev * ok
+                mu = (wn * vals).sum() / max(wn.sum(), 1e-9)
+                sd = np.sqrt((wn * (vals - mu) ** 2).sum() / max(wn.sum(), 1e-9)) + 1e-6
                 e = (vals - mu) / sd - lev.tn
                 ae = np.abs(e)
                 wts = np.where(ae <= self.huber, 1.0, self.huber / np.maximum(ae, 1e-12)) * ok
+                wts_prev = np.where(ae <= 3.0 * self.huber, 1.0, 0.0)
                 sdw = lev.sd * wts[:, None]
                 Hm = sdw.T @ lev.sd
                 try:
@@ -420,12 +442,25 @@ class OrientedBoxFitter:
             return None
         x = warped[rr, cc][ok].astype(np.float64)
         t = tpl.chip[rr, cc][ok].astype(np.float64)
-        x = (x - x.mean()) / (x.std() + 1e-6)
         t = (t - t.mean()) / (t.std() + 1e-6)
-        ncc = float(np.mean(x * t))
-        inliers = float(np.mean(np.abs(x - t) <= 2.0 * self.huber) * ok.mean())
+        inl = np.ones(x.size, bool)
+        for _ in range(3):  # normalise on the pixels that agree, so a hidden part does not drag the rest
+            xn = (x - x[inl].mean()) / (x[inl].std() + 1e-6)
+            inl = np.abs(xn - t) <= self.inlier_threshold
+            if inl.sum() < 10:
+                return None
+        tn = (t[inl] - t[inl].mean()) / (t[inl].std() + 1e-6)
+        xi = (x[inl] - x[inl].mean()) / (x[inl].std() + 1e-6)
+        ncc = float(np.mean(xi * tn))
+        inliers = float(inl.mean() * ok.mean())
         truncated = bool(ok.mean() < 0.999)
         return c, a, max(0.0, min(1.0, ncc)), inliers, truncated
+
+    def _agrees(self, c, a, c_pred, a_pred, tpl: _Template) -> bool:
+        """Whether an alignment stays near the motion prediction (for a partly hidden vehicle)."""
+        da = abs(float(np.angle(np.exp(1j * (a - a_pred)))))
+        dc = float(np.linalg.norm(np.asarray(c) - c_pred))
+        return da <= np.deg2rad(self.hidden_max_turn_deg) and dc <= 0.25 * tpl.coarse.width_px + 1.0
 
     @staticmethod
     def _inside(A, tpl, rr, cc, shape, valid_mask) -> np.ndarray:

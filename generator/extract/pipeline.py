@@ -1,0 +1,472 @@
+"""Detections -> true oriented boxes -> tracks -> ground -> ``tracks.parquet``.
+
+:func:`track_frames` runs the fitter and the tracker over the detected frames and
+returns :class:`PlateTracks`: one row per track per frame in plate pixels, each
+track with one rigid body (centre offset, axis, length, width inside its template
+frame) applied to every row, the front decided once from motion.
+:func:`tracks_table` maps those rows to the ground frame through the capture's
+GroundMap (corners and the body's front/rear/side mid-points are mapped, so a
+tilted, perspective plate stays exact), classifies each track by its size and
+fills the motion columns. :func:`run_extract` wires it to the capture spec and
+writes ``tracks.parquet`` and ``extract.json`` atomically.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from truebox.generator.extract.fit import OrientedBoxFitter
+from truebox.generator.extract.track import Tracker, TrackStates
+from truebox.generator.extract.types import Blobs
+from truebox.generator.geometry import wrap_angle
+from truebox.generator.groundmap import GroundMap
+from truebox.schemas import tracks as T
+
+__all__ = ["PlateTracks", "FrameInput", "track_frames", "tracks_table", "classify", "run_extract"]
+
+
+@dataclass(frozen=True)
+class FrameInput:
+    """What the fitter needs of one detected frame (plate pixels)."""
+
+    frame: int
+    time_s: float
+    image: np.ndarray  # (H, W, 3) BGR or (H, W) grey plate image
+    blobs: Blobs
+    valid_mask: np.ndarray | None = None  # (H, W) bool
+    background: np.ndarray | None = None  # (H, W[, 3]) background plate
+
+
+@dataclass(frozen=True)
+class PlateTracks:
+    """Tracks in plate pixels, one row per track per frame where the track was measured.
+
+    Attributes:
+        frame, time_s, track_id: ``(n,)`` row keys (track ids 1.. in order of appearance).
+        center_px: ``(n, 2)`` body centre C.
+        angle_rad: ``(n,)`` plate angle of the body's forward axis (continuous per track).
+        length_px, width_px: ``(n,)`` the track's body size (one value per track).
+        score: ``(n,)`` template match score in [0, 1] (0: coarse box from the blob only).
+        truncated, occluded: ``(n,)`` bool.
+        front_known: ``(n,)`` bool, the track's front was decided from its motion.
+        plate_size: ``(width, height)`` of the plate.
+    """
+
+    frame: np.ndarray
+    time_s: np.ndarray
+    track_id: np.ndarray
+    center_px: np.ndarray
+    angle_rad: np.ndarray
+    length_px: np.ndarray
+    width_px: np.ndarray
+    score: np.ndarray
+    truncated: np.ndarray
+    occluded: np.ndarray
+    front_known: np.ndarray
+    plate_size: tuple[int, int]
+
+    def __len__(self) -> int:
+        return int(self.frame.shape[0])
+
+
+class _Rows:
+    """Per-track row store while the frames stream by."""
+
+    def __init__(self):
+        self.rows: dict[int, list[list]] = {}
+        self.confirmed: set[int] = set()
+        self.front_known: dict[int, bool] = {}
+
+    def add(self, frame: int, states: TrackStates, templated: np.ndarray) -> None:
+        for i in range(len(states)):
+            tid = int(states.track_id[i])
+            if states.flipped[i]:
+                for r in self.rows.get(tid, ()):
+                    r[3] += np.pi
+            if states.confirmed[i]:
+                self.confirmed.add(tid)
+            self.front_known[tid] = bool(states.front_known[i])
+            if not states.measured[i]:
+                continue
+            self.rows.setdefault(tid, []).append([
+                frame, states.time_s, states.center_px[i].copy(), float(states.angle_rad[i]),
+                float(states.length_px[i]), float(states.width_px[i]), float(states.score[i]),
+                bool(states.truncated[i]), bool(states.occluded[i]), bool(templated[i]),
+            ])  # fmt: skip
+
+
+def track_frames(
+    frames: Iterable[FrameInput],
+    *,
+    fitter: OrientedBoxFitter | None = None,
+    tracker: Tracker | None = None,
+    min_rows: int = 3,
+    on_frame: Callable[[FrameInput, TrackStates, OrientedBoxFitter], None] | None = None,
+) -> PlateTracks:
+    """Fit and track every frame; return the tracks with their rigid bodies applied.
+
+    Args:
+        frames: detected frames in time order.
+        fitter, tracker: the stages (defaults when None; the tracker's plate size
+            is taken from the first frame).
+        min_rows: tracks with fewer measured rows are dropped (flicker).
+        on_frame: called after each frame with its input, the track states and
+            the fitter (for overlays).
+    """
+    fitter = fitter or OrientedBoxFitter()
+    store = _Rows()
+    plate_size = (0, 0)
+    last_time = -np.inf
+    for fr in frames:
+        if fr.time_s <= last_time:
+            raise ValueError(f"frame {fr.frame}: time {fr.time_s} s is not after the previous frame's {last_time} s")
+        last_time = fr.time_s
+        h, w = np.asarray(fr.image).shape[:2]
+        if tracker is None:
+            tracker = Tracker(plate_size=(w, h))
+        plate_size = (w, h)
+        priors = tracker.predict(fr.time_s)
+        boxes = fitter.fit(fr.image, fr.blobs, priors, valid_mask=fr.valid_mask, background=fr.background)
+        states = tracker.update(boxes, fr.time_s)
+        for i in np.flatnonzero(states.flipped):
+            fitter.rotate_template(int(states.track_id[i]))
+        templated = np.array([fitter.has_template(int(t)) for t in states.track_id], dtype=bool)
+        store.add(fr.frame, states, templated)
+        if on_frame is not None:
+            on_frame(fr, states, fitter)
+    return _assemble(store, fitter, plate_size, min_rows)
+
+
+def _assemble(store: _Rows, fitter: OrientedBoxFitter, plate_size: tuple[int, int], min_rows: int) -> PlateTracks:
+    cols: dict[str, list] = {k: [] for k in ("frame", "time", "center", "angle", "L", "W", "score", "trunc", "occ", "id", "front")}
+    tracks = [(rows[0][1], tid) for tid, rows in store.rows.items() if tid in store.confirmed and len(rows) >= min_rows]
+    for new_id, (_, tid) in enumerate(sorted(tracks), start=1):
+        rows = store.rows[tid]
+        body = fitter.body_of(tid)
+        templated = np.array([r[9] for r in rows])
+        coarse_l = np.array([r[4] for r in rows])
+        coarse_w = np.array([r[5] for r in rows])
+        if body is not None and body.frames > 0:
+            offset, dtheta, L, W = body.offset_px, body.angle_rad, body.length_px, body.width_px
+        else:
+            full = ~np.array([r[7] for r in rows])
+            pick = full if full.any() else np.ones(len(rows), bool)
+            offset, dtheta = np.zeros(2), 0.0
+            L, W = float(np.median(coarse_l[pick])), float(np.median(coarse_w[pick]))
+        angles = np.array([r[3] for r in rows])
+        times = np.array([r[1] for r in rows])
+        for r, tpl in zip(rows, templated):
+            c, a = np.asarray(r[2], dtype=np.float64), float(r[3])
+            if tpl:
+                ca, sa = np.cos(a), np.sin(a)
+                c = c + np.array([ca * offset[0] - sa * offset[1], sa * offset[0] + ca * offset[1]])
+                a = a + dtheta
+            elif r[7]:
+                # a sliver at the edge has no reliable axis: take the nearest aligned row's
+                if templated.any():
+                    near = np.flatnonzero(templated)[np.argmin(np.abs(times[templated] - r[1]))]
+                    a_new = angles[near] + dtheta
+                    a_new = a + float(np.angle(np.exp(1j * (a_new - a))))
+                else:
+                    a_new = a
+                c = _anchor_truncated(c, a, r[4], r[5], a_new, L, plate_size)
+                a = a_new
+            cols["frame"].append(r[0])
+            cols["time"].append(r[1])
+            cols["center"].append(c)
+            cols["angle"].append(a)
+            cols["L"].append(L)
+            cols["W"].append(W)
+            cols["score"].append(r[6])
+            cols["trunc"].append(r[7])
+            cols["occ"].append(r[8])
+            cols["id"].append(new_id)
+            cols["front"].append(store.front_known.get(tid, False))
+    n = len(cols["frame"])
+    order = np.lexsort((np.asarray(cols["id"], dtype=np.int64), np.asarray(cols["frame"], dtype=np.int64))) if n else np.zeros(0, int)
+
+    def arr(key, dtype):
+        return np.asarray(cols[key], dtype=dtype)[order] if n else np.zeros(0, dtype)
+
+    return PlateTracks(
+        frame=arr("frame", np.int64),
+        time_s=arr("time", np.float64),
+        track_id=arr("id", np.int64),
+        center_px=np.asarray(cols["center"], dtype=np.float64).reshape(n, 2)[order],
+        angle_rad=arr("angle", np.float64),
+        length_px=arr("L", np.float64),
+        width_px=arr("W", np.float64),
+        score=arr("score", np.float64),
+        truncated=arr("trunc", bool),
+        occluded=arr("occ", bool),
+        front_known=arr("front", bool),
+        plate_size=plate_size,
+    )
+
+
+def _anchor_truncated(c, a_rect, rect_len, rect_wid, a, length, plate_size) -> np.ndarray:
+    """Centre of a box cut by the plate edge.
+
+    The visible part is the rectangle (``c``, ``a_rect``, ``rect_len`` x ``rect_wid``);
+    along the body axis ``a`` its end farther inside the plate is a true end of the
+    vehicle, and the centre lies ``length / 2`` behind (or ahead of) it.
+    """
+    fr = np.array([np.cos(a_rect), np.sin(a_rect)])
+    pr = np.array([-fr[1], fr[0]])
+    corners = np.array([c + fr * rect_len / 2 * i + pr * rect_wid / 2 * j for i in (1, -1) for j in (1, -1)])
+    f = np.array([np.cos(a), np.sin(a)])
+    along = (corners - c) @ f
+    mid_across = c  # the rectangle's centre line is the body's centre line
+    ends = (mid_across + f * along.max(), mid_across + f * along.min())
+    w, h = plate_size
+
+    def inset(p):
+        return min(p[0], p[1], w - 1 - p[0], h - 1 - p[1])
+
+    if inset(ends[0]) >= inset(ends[1]):
+        return ends[0] - f * length / 2.0
+    return ends[1] + f * length / 2.0
+
+
+def classify(length_m: float, width_m: float, classes: dict) -> str:
+    """The class whose size bounds hold the body; the tightest ``max_length_m`` wins, ``vehicle`` if none fits."""
+    fits = [
+        (c.max_length_m, name)
+        for name, c in classes.items()
+        if c.min_length_m <= length_m <= c.max_length_m and c.min_width_m <= width_m <= c.max_width_m
+    ]
+    if fits:
+        return min(fits)[1]
+    return "vehicle"
+
+
+def tracks_table(
+    tracks: PlateTracks,
+    ground_map: GroundMap,
+    *,
+    classes: dict,
+    reference_points: dict[str, float],
+    kinematics=None,
+) -> pa.Table:
+    """The tracks table (``schemas.tracks``) of plate tracks, in the ground frame.
+
+    Position is C mapped through the ground map; yaw is the ground direction from
+    the mapped rear mid-point to the mapped front mid-point; length and width are
+    the medians over the track of the mapped mid-point distances (one per track);
+    corners are FL, FR, RR, RL in plate pixels, "left" being the side that maps to
+    the ground's left of the heading. Motion columns come from
+    ``generator.kinematics.add_kinematics`` with ``kinematics`` (a KinematicsSpec)
+    when that package is present, else they are NaN.
+    """
+    n = len(tracks)
+    schema = T.tracks_schema(list(reference_points))
+    if n == 0:
+        return schema.empty_table()
+    c = tracks.center_px
+    f = np.stack([np.cos(tracks.angle_rad), np.sin(tracks.angle_rad)], axis=1)
+    p = np.stack([-f[:, 1], f[:, 0]], axis=1)  # screen-clockwise of forward in (u, v)
+    # the side that maps to the ground's left: the map's orientation decides
+    g0 = ground_map.to_ground(c)
+    gf = ground_map.to_ground(c + f) - g0
+    gp = ground_map.to_ground(c + p) - g0
+    cross = gf[:, 0] * gp[:, 1] - gf[:, 1] * gp[:, 0]
+    left = p * np.where(cross > 0, 1.0, -1.0)[:, None]
+    hl, hw = tracks.length_px[:, None] / 2.0, tracks.width_px[:, None] / 2.0
+    corners = np.stack([c + f * hl + left * hw, c + f * hl - left * hw, c - f * hl - left * hw, c - f * hl + left * hw], axis=1)
+    front_g = ground_map.to_ground(c + f * hl)
+    rear_g = ground_map.to_ground(c - f * hl)
+    left_g = ground_map.to_ground(c + left * hw)
+    right_g = ground_map.to_ground(c - left * hw)
+    axis = front_g - rear_g
+    yaw = wrap_angle(np.arctan2(axis[:, 1], axis[:, 0]))
+    len_row = np.linalg.norm(axis, axis=1)
+    wid_row = np.linalg.norm(left_g - right_g, axis=1)
+    ids = tracks.track_id
+    length_m = np.empty(n)
+    width_m = np.empty(n)
+    cls = np.empty(n, dtype=object)
+    for tid in np.unique(ids):
+        sel = ids == tid
+        full = sel & ~tracks.truncated & ~tracks.occluded
+        pick = full if full.any() else sel
+        L, W = float(np.median(len_row[pick])), float(np.median(wid_row[pick]))
+        length_m[sel], width_m[sel] = L, W
+        cls[sel] = classify(L, W, classes)
+    visible = ~tracks.truncated & ~tracks.occluded
+    nan = np.full(n, np.nan)
+    data = {
+        T.FRAME: tracks.frame, T.TIME_S: tracks.time_s, T.TRACK_ID: ids, T.CLASS: cls.tolist(),
+        T.LENGTH_M: length_m, T.WIDTH_M: width_m, T.X_M: g0[:, 0], T.Y_M: g0[:, 1], T.YAW_RAD: yaw,
+        T.CENTER_U_PX: c[:, 0], T.CENTER_V_PX: c[:, 1],
+        T.CORNERS_PX: pa.FixedSizeListArray.from_arrays(pa.array(corners.reshape(-1)), 8),
+        T.VISIBLE: visible, T.TRUNCATED: tracks.truncated, T.OCCLUDED: tracks.occluded,
+        T.CONFIDENCE: tracks.score,
+    }  # fmt: skip
+    arrays = []
+    for fld in schema:
+        v = data.get(fld.name, nan)
+        arrays.append(v.cast(fld.type) if isinstance(v, pa.Array) else pa.array(v, type=fld.type))
+    table = pa.Table.from_arrays(arrays, schema=schema)
+    add = _add_kinematics()
+    if add is not None and kinematics is not None:
+        table = add(table, kinematics, dict(reference_points)).cast(schema)
+    return table
+
+
+def _add_kinematics():
+    if importlib.util.find_spec("truebox.generator.kinematics") is None:
+        return None
+    mod = importlib.import_module("truebox.generator.kinematics")
+    return getattr(mod, "add_kinematics", None) or getattr(importlib.import_module("truebox.generator.kinematics.rigid"), "add_kinematics", None)
+
+
+# -- the command's work ----------------------------------------------------------
+
+
+def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+    """Write through ``write(tmp)`` to a temporary name in the same folder, then rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        write(tmp_path)
+        os.replace(tmp_path, path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for name in ("truebox", "numpy", "scipy", "opencv-python-headless", "pyarrow", "av"):
+        try:
+            from importlib.metadata import version
+
+            out[name] = version(name)
+        except Exception:  # a missing distribution is recorded as absent, not fatal
+            out[name] = "absent"
+    return out
+
+
+def _registration_summary(regs: list) -> dict:
+    if not regs:
+        return {"frames": 0}
+    ok = np.array([r.ok for r in regs], dtype=bool)
+    res = np.array([r.residual_px for r in regs if r.ok], dtype=np.float64)
+    inl = np.array([r.inliers for r in regs if r.ok], dtype=np.float64)
+    reasons: dict[str, int] = {}
+    for r in regs:
+        if not r.ok:
+            reasons[r.reason or "unknown"] = reasons.get(r.reason or "unknown", 0) + 1
+    summary = {"frames": int(ok.size), "registered": int(ok.sum()), "skipped": int((~ok).sum()), "skip_reasons": reasons}
+    if res.size:
+        summary.update(
+            residual_px_median=float(np.median(res)),
+            residual_px_p95=float(np.percentile(res, 95)),
+            inliers_min=int(inl.min()),
+            inliers_median=float(np.median(inl)),
+        )
+    return summary
+
+
+def run_extract(spec, out_dir, *, overlay: bool = False, progress: bool = True) -> Path:
+    """Extract the tracks of a capture: writes ``out_dir/tracks.parquet`` and ``out_dir/extract.json``.
+
+    Args:
+        spec: a loaded :class:`~truebox.generator.spec.CaptureSpec`.
+        out_dir: output folder (created).
+        overlay: also write ``overlay.mp4``, the plate view with boxes, ids and front marks.
+        progress: show a progress bar.
+
+    Returns:
+        The path of ``tracks.parquet``. Nothing is left half-written when the run fails.
+    """
+    from truebox.generator.extract import front
+    from truebox.generator.spec import spec_hash
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ground_map = spec.ground.ground_map(f"{spec.source}: ground")
+    regs: list = []
+    started = time.perf_counter()
+
+    def frames():
+        for det in front.iter_detections(spec, progress=progress):
+            regs.append(det.registration)
+            if not det.registration.ok:
+                continue
+            yield FrameInput(
+                frame=int(det.frame.index), time_s=float(det.frame.time_s), image=det.plate_image, blobs=det.blobs,
+                valid_mask=det.valid_mask, background=getattr(det, "background", None),
+            )  # fmt: skip
+
+    sink = None
+    on_frame = None
+    if overlay:
+        from truebox.generator.extract.overlay import OverlayWriter
+
+        fps = spec.fps or 30.0
+        sink = OverlayWriter(out / "overlay.mp4", fps=fps)
+        on_frame = sink.on_frame
+    if sink is not None:
+        with sink:
+            plate = track_frames(frames(), on_frame=on_frame)
+    else:
+        plate = track_frames(frames())
+    table = tracks_table(
+        plate, ground_map, classes=spec.vehicles.classes, reference_points=spec.vehicles.reference_points,
+        kinematics=spec.kinematics,
+    )  # fmt: skip
+    meta = dict(table.schema.metadata or {})
+    meta[b"truebox.spec_hash"] = spec_hash(spec.source).encode()
+    table = table.replace_schema_metadata(meta)
+    tracks_path = out / "tracks.parquet"
+    import pyarrow.parquet as pq
+
+    _atomic_write(tracks_path, lambda p: pq.write_table(table, p))
+    per_track = {}
+    if table.num_rows:
+        ids = table[T.TRACK_ID].to_numpy()
+        conf = table[T.CONFIDENCE].to_numpy()
+        for tid in np.unique(ids):
+            sel = ids == tid
+            per_track[str(int(tid))] = {
+                "rows": int(sel.sum()),
+                "class": table[T.CLASS][int(np.flatnonzero(sel)[0])].as_py(),
+                "length_m": float(table[T.LENGTH_M].to_numpy()[sel][0]),
+                "width_m": float(table[T.WIDTH_M].to_numpy()[sel][0]),
+                "confidence_mean": float(np.mean(conf[sel])),
+                "confidence_min": float(np.min(conf[sel])),
+                "template_rows": int((conf[sel] > 0).sum()),
+                "front_from_motion": bool(plate.front_known[plate.track_id == tid].all()),
+            }
+    info = {
+        "spec": str(spec.source),
+        "spec_hash": spec_hash(spec.source),
+        "name": spec.name,
+        "versions": _versions(),
+        "schema_version": T.SCHEMA_VERSION,
+        "registration": _registration_summary(regs),
+        "counts": {
+            "frames": len(regs),
+            "tracks": len(per_track),
+            "rows": int(table.num_rows),
+            "visible_rows": int(np.sum(table[T.VISIBLE].to_numpy(zero_copy_only=False))) if table.num_rows else 0,
+        },
+        "tracks": per_track,
+        "seconds": round(time.perf_counter() - started, 3),
+        "overlay": "overlay.mp4" if overlay else None,
+    }
+    _atomic_write(out / "extract.json", lambda p: p.write_text(json.dumps(info, indent=2)))
+    return tracks_path

@@ -1,0 +1,358 @@
+"""Fitter + tracker + ground conversion on scenes composited in code with exact truth.
+
+A textured plate, textured vehicles placed at sub-pixel poses (area-exact
+rendering at 4x), blobs from a plain background difference: enough to check the
+back half (boxes, ids, front, rigid body, ground frame) without the front half.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from truebox.generator.extract.pipeline import FrameInput, PlateTracks, classify, track_frames, tracks_table
+from truebox.generator.extract.types import Blobs
+from truebox.generator.groundmap import GroundMap
+from truebox.generator.spec import VehicleClass
+from truebox.schemas import tracks as T
+
+PX_PER_M = 20.0
+FPS = 30.0
+PLATE = (640, 400)  # width, height
+
+
+def textured(rng: np.random.Generator, h: int, w: int, sigma: float = 1.5, amp: float = 30.0, base: float = 120.0) -> np.ndarray:
+    n = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), sigma)
+    return n / n.std() * amp + base
+
+
+def vehicle_sprite(rng: np.random.Generator, length_px: float, width_px: float, base: float, ss: int = 4) -> np.ndarray:
+    """Top view in the body frame (columns ahead, front at the right), ``ss`` sprite px per plate px."""
+    h, w = int(round(width_px * ss)), int(round(length_px * ss))
+    img = np.full((h, w), base, np.float32)
+    img[:, int(0.58 * w) : int(0.72 * w)] = base * 0.35  # windscreen
+    img[:, int(0.12 * w) : int(0.22 * w)] = base * 0.45  # rear window
+    img[: int(0.08 * h), int(0.55 * w) : int(0.6 * w)] = base * 0.6  # a mirror-side mark: front/back and left/right differ
+    img += cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 2.0 * ss) * 25
+    return img
+
+
+@dataclass
+class Actor:
+    sprite: np.ndarray
+    length_m: float
+    width_m: float
+    pose: Callable[[float], tuple[np.ndarray, float] | None]  # t -> (centre px, plate angle) or None
+
+
+def composite(canvas4: np.ndarray, sprite: np.ndarray, center: np.ndarray, angle: float, k: int = 4, ss: int = 4) -> None:
+    """Paint ``sprite`` into the 4x canvas in place, its centre at plate ``center``, plate angle ``angle``."""
+    h, w = sprite.shape
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s], [s, c]]) * (k / ss)
+    t = (np.asarray(center) + 0.5) * k - 0.5 - R @ [w / 2.0 - 0.5, h / 2.0 - 0.5]
+    H, W = canvas4.shape
+    ends = np.array([[0, 0], [w, 0], [w, h], [0, h]]) @ R.T + t
+    x0, y0 = np.maximum(np.floor(ends.min(0)).astype(int) - 2, 0)
+    x1, y1 = np.minimum(np.ceil(ends.max(0)).astype(int) + 2, [W, H])
+    if x1 <= x0 or y1 <= y0:
+        return
+    A = np.hstack([R, (t - [x0, y0])[:, None]])
+    size = (int(x1 - x0), int(y1 - y0))
+    spr = cv2.warpAffine(sprite, A, size, flags=cv2.INTER_LINEAR)
+    alpha = cv2.warpAffine(np.ones_like(sprite), A, size, flags=cv2.INTER_LINEAR)
+    roi = canvas4[y0:y1, x0:x1]
+    roi *= 1 - alpha
+    roi += alpha * spr
+
+
+def blobs_by_difference(frame: np.ndarray, background: np.ndarray, index: int, t: float, thr: float = 22.0) -> Blobs:
+    d = (np.abs(frame - background) > thr).astype(np.uint8)
+    d = cv2.morphologyEx(d, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    d = cv2.morphologyEx(d, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, lab, stats, cent = cv2.connectedComponentsWithStats(d, connectivity=8)
+    H, W = d.shape
+    boxes, masks, cents, edge = [], [], [], []
+    for i in range(1, n):
+        x, y, w, h, a = stats[i]
+        if a < 60:
+            continue
+        boxes.append([x, y, x + w, y + h])
+        masks.append(lab[y : y + h, x : x + w] == i)
+        cents.append(cent[i])
+        edge.append(x == 0 or y == 0 or x + w == W or y + h == H)
+    k = len(boxes)
+    z = np.zeros(k)
+    return Blobs(index, t, np.array(boxes, float).reshape(k, 4), tuple(masks), z, z, z,
+                 np.array(edge, bool), np.array(cents, float).reshape(k, 2))  # fmt: skip
+
+
+def render_scene(actors: list[Actor], seconds: float, *, seed: int, tree: tuple[float, float, float] | None = None, noise: float = 2.0):
+    """Frames and truth of a scene. ``tree``: (u, v, radius px) of a canopy drawn over the vehicles."""
+    rng = np.random.default_rng(seed)
+    W, H = PLATE
+    k = 4
+    plate = textured(rng, H, W)
+    canopy = None
+    if tree is not None:
+        tu, tv, tr = tree
+        vv, uu = np.mgrid[0:H, 0:W]
+        canopy = ((uu - tu) ** 2 + (vv - tv) ** 2) <= tr**2
+        leaves = textured(rng, H, W, sigma=2.0, amp=20, base=70)
+        plate = np.where(canopy, leaves, plate)
+    frames, truth = [], []
+    for i in range(int(round(seconds * FPS))):
+        t = i / FPS
+        canvas = cv2.resize(plate, (W * k, H * k), interpolation=cv2.INTER_NEAREST)
+        for a_i, actor in enumerate(actors):
+            pose = actor.pose(t)
+            if pose is None:
+                continue
+            c, ang = pose
+            composite(canvas, actor.sprite, c, ang)
+            truth.append((i, t, a_i, c[0], c[1], ang, actor.length_m, actor.width_m))
+        img = cv2.resize(canvas, (W, H), interpolation=cv2.INTER_AREA)
+        if canopy is not None:
+            img = np.where(canopy, plate, img)
+        img = img + rng.normal(0, noise, img.shape).astype(np.float32)
+        frames.append(FrameInput(i, t, np.clip(img, 0, 255).astype(np.uint8), blobs_by_difference(img, plate, i, t)))
+    return frames, np.array(truth), canopy
+
+
+def fully_visible(truth_row, canopy) -> bool:
+    _, _, _, u, v, ang, L, Wd = truth_row
+    f = np.array([np.cos(ang), np.sin(ang)])
+    p = np.array([-f[1], f[0]])
+    hl, hw = L * PX_PER_M / 2, Wd * PX_PER_M / 2
+    corners = np.array([[u, v]]) + np.array([f * hl + p * hw, f * hl - p * hw, -f * hl - p * hw, -f * hl + p * hw])
+    W, H = PLATE
+    if not ((corners[:, 0] >= 0).all() and (corners[:, 0] <= W - 1).all() and (corners[:, 1] >= 0).all() and (corners[:, 1] <= H - 1).all()):
+        return False
+    if canopy is not None:
+        vv, uu = np.mgrid[int(v - hl) : int(v + hl) + 1, int(u - hl) : int(u + hl) + 1]
+        d = np.stack([uu - u, vv - v], -1)
+        inside = (np.abs(d @ f) <= hl) & (np.abs(d @ p) <= hw)
+        uu, vv = np.clip(uu, 0, W - 1), np.clip(vv, 0, H - 1)
+        if (canopy[vv, uu] & inside).any():
+            return False
+    return True
+
+
+GROUND = GroundMap.from_scale(PX_PER_M, origin_px=(PLATE[0] / 2, PLATE[1] / 2))
+CLASSES = {"car": VehicleClass(max_length_m=6.0), "truck": VehicleClass(max_length_m=20.0, min_length_m=6.0)}
+
+
+def extract(frames) -> tuple[PlateTracks, object]:
+    plate = track_frames(frames)
+    table = tracks_table(plate, GROUND, classes=CLASSES, reference_points={"R": -1.0}, kinematics=None)
+    return plate, table
+
+
+def score(table, truth: np.ndarray, canopy) -> dict:
+    """Match rows to truth per frame (nearest centre within 1 m) and measure errors on fully visible truth."""
+    frame = table[T.FRAME].to_numpy()
+    ids = table[T.TRACK_ID].to_numpy()
+    xy = np.stack([table[T.X_M].to_numpy(), table[T.Y_M].to_numpy()], 1)
+    yaw = table[T.YAW_RAD].to_numpy()
+    pos_err, yaw_err, ids_of, found, total = [], [], {}, 0, 0
+    for row in truth:
+        if not fully_visible(row, canopy):
+            continue
+        total += 1
+        i, _, a_i, u, v, ang = row[:6]
+        g = GROUND.to_ground(np.array([u, v]))
+        sel = np.flatnonzero(frame == int(i))
+        if sel.size == 0:
+            continue
+        d = np.linalg.norm(xy[sel] - g, axis=1)
+        j = sel[np.argmin(d)]
+        if d.min() > 1.0:
+            continue
+        found += 1
+        pos_err.append(np.linalg.norm(xy[j] - g))
+        yaw_err.append(np.angle(np.exp(1j * (yaw[j] - (-ang)))))
+        ids_of.setdefault(int(a_i), set()).add(int(ids[j]))
+    pos_err, yaw_err = np.array(pos_err), np.array(yaw_err)
+    return {
+        "recall": found / max(total, 1),
+        "ids": ids_of,
+        "pos_rmse_m": float(np.sqrt(np.mean(pos_err**2))) if pos_err.size else np.inf,
+        "yaw_rmse_deg": float(np.rad2deg(np.sqrt(np.mean(yaw_err**2)))) if yaw_err.size else np.inf,
+        "yaw_max_deg": float(np.rad2deg(np.abs(yaw_err).max())) if yaw_err.size else np.inf,
+        "total": total,
+    }
+
+
+def no_flips(table) -> bool:
+    ids = table[T.TRACK_ID].to_numpy()
+    yaw = table[T.YAW_RAD].to_numpy()
+    for tid in np.unique(ids):
+        y = yaw[ids == tid]
+        if (np.abs(np.angle(np.exp(1j * np.diff(y)))) > np.deg2rad(20)).any():
+            return False
+    return True
+
+
+def straight(u0, v0, heading, speed_px, t_stop=None, t_start=0.0, t_end=np.inf):
+    def pose(t):
+        if not t_start <= t < t_end:
+            return None
+        s = speed_px * (min(t, t_stop) if t_stop is not None else t)
+        return np.array([u0 + s * np.cos(heading), v0 + s * np.sin(heading)]), heading
+
+    return pose
+
+
+def assert_good(res, n_actors, pos_m=0.05, yaw_deg=0.5):
+    assert res["total"] > 0
+    assert res["recall"] >= 0.98, res
+    assert len(res["ids"]) == n_actors and all(len(s) == 1 for s in res["ids"].values()), res["ids"]
+    assert len(set.union(*res["ids"].values())) == n_actors, res["ids"]
+    assert res["yaw_max_deg"] < 5.0, res  # a flipped or mirrored yaw is off by far more
+    assert res["pos_rmse_m"] <= pos_m, res
+    assert res["yaw_rmse_deg"] <= yaw_deg, res
+
+
+def test_turning_truck_keeps_yaw_through_90_degrees():
+    rng = np.random.default_rng(1)
+    L, Wd = 9.0, 2.5
+    spr = vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 190)
+    radius, centre = 170.0, np.array([150.0, 360.0])
+
+    def pose(t):
+        # drives east, then turns left (north on the ground: up on screen) through 90 degrees
+        if t < 1.0:
+            return np.array([centre[0] - 90 + 90 * t, centre[1] - radius]), 0.0
+        phi = min((t - 1.0) * 0.6, np.pi / 2)
+        c = centre + radius * np.array([np.sin(phi), -np.cos(phi)])
+        return c, -phi
+
+    frames, truth, canopy = render_scene([Actor(spr, L, Wd, pose)], 4.0, seed=2)
+    plate, table = extract(frames)
+    res = score(table, truth, canopy)
+    assert_good(res, 1)
+    yaw = table[T.YAW_RAD].to_numpy()
+    assert np.rad2deg(yaw.max() - yaw.min()) > 85  # it did turn, counter-clockwise on the ground
+    assert yaw[-1] > yaw[0]
+    assert table[T.CLASS][0].as_py() == "truck"
+    assert abs(table[T.LENGTH_M][0].as_py() - L) < 0.1 and abs(table[T.WIDTH_M][0].as_py() - Wd) < 0.1
+    assert no_flips(table)
+
+
+def test_stopped_car_is_steady_and_keeps_its_front():
+    rng = np.random.default_rng(3)
+    L, Wd = 4.6, 1.9
+    spr = vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 210)
+    heading = np.deg2rad(200.0)  # driving west-south-west on screen, then stopping for 2 s
+    frames, truth, canopy = render_scene([Actor(spr, L, Wd, straight(480, 220, heading, 80.0, t_stop=1.0))], 3.0, seed=4)
+    plate, table = extract(frames)
+    res = score(table, truth, canopy)
+    assert_good(res, 1)
+    t = table[T.TIME_S].to_numpy()
+    still = t > 1.2
+    x, y, yaw = (table[c].to_numpy()[still] for c in (T.X_M, T.Y_M, T.YAW_RAD))
+    assert max(x.std(), y.std()) < 0.01
+    assert yaw.std() < 0.001
+    assert np.abs(np.angle(np.exp(1j * (yaw + heading)))).max() < np.deg2rad(1.0)  # front kept while stopped
+    assert car_class(table) == "car"
+
+
+def car_class(table):
+    return table[T.CLASS][0].as_py()
+
+
+def test_two_cars_side_by_side_that_touch_keep_their_ids():
+    """A faster car pulls alongside a slower one, 1 px apart: one blob for most of the clip."""
+    rng = np.random.default_rng(5)
+    L, Wd = 4.5, 1.8
+    gap_px = Wd * PX_PER_M + 1.0
+    a = Actor(vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 215), L, Wd, straight(230, 200, 0.0, 60.0))
+    b = Actor(vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 60), L, Wd, straight(90, 200 + gap_px, 0.0, 125.0))
+    frames, truth, canopy = render_scene([a, b], 3.0, seed=6)
+    merged = sum(len(f.blobs) == 1 for f in frames)
+    assert merged > 0.5 * len(frames)  # the scene does make them one blob
+    plate, table = extract(frames)
+    res = score(table, truth, canopy)
+    assert_good(res, 2)
+    assert no_flips(table)
+
+
+def test_vehicle_entering_and_leaving():
+    rng = np.random.default_rng(7)
+    L, Wd = 4.4, 1.8
+    spr = vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 205)
+    heading = np.deg2rad(-10.0)
+    frames, truth, canopy = render_scene([Actor(spr, L, Wd, straight(-60, 260, heading, 260.0))], 3.2, seed=8)
+    plate, table = extract(frames)
+    res = score(table, truth, canopy)
+    assert_good(res, 1)
+    trunc = table[T.TRUNCATED].to_numpy()
+    assert trunc[0] and trunc[-1] and not trunc[len(trunc) // 2]
+    assert not table[T.VISIBLE].to_numpy()[0]
+    assert no_flips(table)
+
+
+def test_vehicle_under_a_tree_keeps_its_id():
+    rng = np.random.default_rng(9)
+    L, Wd = 4.5, 1.8
+    spr = vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 200)
+    frames, truth, canopy = render_scene([Actor(spr, L, Wd, straight(80, 190, 0.0, 150.0))], 3.4, seed=10, tree=(330, 175, 45))
+    plate, table = extract(frames)
+    res = score(table, truth, canopy)
+    assert_good(res, 1)
+    assert table[T.OCCLUDED].to_numpy().any()
+    assert no_flips(table)
+
+
+def test_classify_by_size():
+    assert classify(4.5, 1.8, CLASSES) == "car"
+    assert classify(12.0, 2.5, CLASSES) == "truck"
+    assert classify(1.0, 0.5, CLASSES) == "vehicle"
+
+
+def test_tracks_table_maps_a_tilted_plate_exactly():
+    """Under a perspective ground map the yaw, size and corners come from mapped points, not a scale."""
+    H = np.array([[0.05, 0.004, -10.0], [0.001, -0.048, 8.0], [2e-5, 1e-5, 1.0]])
+    gm = GroundMap(H_ground_from_plate=H)
+    c_g = np.array([[3.0, -2.0]])
+    yaw_g = 0.7
+    L, Wd = 4.5, 1.8
+    from truebox.generator.geometry import box_corners
+
+    corners_g = box_corners(c_g, np.array([yaw_g]), L, Wd)[0]
+    # a plate box whose centre and axis are the images of the ground ones
+    c_px = gm.to_plate(c_g)[0]
+    front_px = gm.to_plate(c_g + 0.001 * np.array([[np.cos(yaw_g), np.sin(yaw_g)]]))[0]
+    a = np.arctan2(*(front_px - c_px)[::-1])
+    scale = 1.0 / gm.metres_per_pixel(c_px[None])[0]
+    tracks = PlateTracks(
+        frame=np.array([0]), time_s=np.array([0.0]), track_id=np.array([1]), center_px=c_px[None],
+        angle_rad=np.array([a]), length_px=np.array([L * scale]), width_px=np.array([Wd * scale]),
+        score=np.array([0.9]), truncated=np.array([False]), occluded=np.array([False]),
+        front_known=np.array([True]), plate_size=(2000, 2000),
+    )  # fmt: skip
+    table = tracks_table(tracks, gm, classes=CLASSES, reference_points={}, kinematics=None)
+    assert table[T.X_M][0].as_py() == pytest.approx(3.0, abs=1e-9)
+    assert table[T.YAW_RAD][0].as_py() == pytest.approx(yaw_g, abs=2e-3)
+    got = np.array(table[T.CORNERS_PX][0].as_py()).reshape(4, 2)
+    # FL is on the ground's left of the heading
+    g = gm.to_ground(got)
+    fwd = np.array([np.cos(yaw_g), np.sin(yaw_g)])
+    left = np.array([-fwd[1], fwd[0]])
+    assert (g[0] - c_g[0]) @ left > 0 and (g[0] - c_g[0]) @ fwd > 0
+    assert (g[2] - c_g[0]) @ left < 0 and (g[2] - c_g[0]) @ fwd < 0
+    assert np.abs(g - corners_g).max() < 0.1
+
+
+def test_empty_tracks_table_has_the_full_schema(tmp_path):
+    empty = track_frames([FrameInput(i, i / FPS, np.zeros((50, 60), np.uint8), Blobs.empty(i, i / FPS)) for i in range(3)])
+    table = tracks_table(empty, GROUND, classes=CLASSES, reference_points={"T": 1.0}, kinematics=None)
+    assert table.num_rows == 0
+    assert table.schema.equals(T.tracks_schema(["T"]))
+    pq.write_table(table, tmp_path / "t.parquet")
+    assert pq.read_schema(tmp_path / "t.parquet").names == T.tracks_schema(["T"]).names
