@@ -123,23 +123,50 @@ def _condition(src: np.ndarray, dst: np.ndarray) -> float:
     return float(sv[0] / max(sv[7], 1e-300))
 
 
-def _refine_lm(H: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Levenberg-Marquardt on the destination transfer error, in normalised coordinates."""
-    from scipy.optimize import least_squares
+def _refine_lm(H: np.ndarray, src: np.ndarray, dst: np.ndarray, iterations: int = 50) -> np.ndarray:
+    """Levenberg-Marquardt on the destination transfer error, in normalised coordinates.
 
+    Normalisation keeps h33 away from 0, so it is fixed to 1 (8 parameters, no scale gauge).
+    """
     Ts, Td = _normalising_transform(src), _normalising_transform(dst)
     sn, dn = apply_homography(Ts, src), apply_homography(Td, dst)
     Hn = Td @ H @ np.linalg.inv(Ts)
     if abs(Hn[2, 2]) < 1e-6 * np.linalg.norm(Hn):
-        return H  # h33 ~ 0 in normalised coordinates: keep the linear solution
-    Hn = Hn / Hn[2, 2]
+        return H  # h33 ~ 0 even after normalising: keep the linear solution
+    h = (Hn / Hn[2, 2]).ravel()[:8]
+    x, y = sn[:, 0], sn[:, 1]
+    one, zero = np.ones_like(x), np.zeros_like(x)
 
-    def resid(h: np.ndarray) -> np.ndarray:
-        return (apply_homography(np.append(h, 1.0).reshape(3, 3), sn) - dn).ravel()
+    def residual_and_jacobian(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w = p[6] * x + p[7] * y + 1.0
+        u = (p[0] * x + p[1] * y + p[2]) / w
+        v = (p[3] * x + p[4] * y + p[5]) / w
+        ju = np.stack([x, y, one, zero, zero, zero, -u * x, -u * y], axis=1) / w[:, None]
+        jv = np.stack([zero, zero, zero, x, y, one, -v * x, -v * y], axis=1) / w[:, None]
+        r = np.concatenate([u - dn[:, 0], v - dn[:, 1]])
+        return r, np.vstack([ju, jv])
 
-    # Normalised coordinates keep h33 away from 0, so fixing it removes the scale gauge.
-    sol = least_squares(resid, Hn.ravel()[:8], method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
-    Hr = np.linalg.inv(Td) @ np.append(sol.x, 1.0).reshape(3, 3) @ Ts
+    r, J = residual_and_jacobian(h)
+    cost = float(r @ r)
+    lam = 1e-3
+    for _ in range(iterations):
+        JtJ, g = J.T @ J, J.T @ r
+        try:
+            step = np.linalg.solve(JtJ + lam * np.diag(np.diag(JtJ) + 1e-12), -g)
+        except np.linalg.LinAlgError:
+            break
+        r_new, J_new = residual_and_jacobian(h + step)
+        cost_new = float(r_new @ r_new)
+        if np.isfinite(cost_new) and cost_new < cost:
+            done = cost - cost_new <= 1e-14 * max(cost, 1e-30) or np.abs(step).max() < 1e-13
+            h, r, J, cost, lam = h + step, r_new, J_new, cost_new, max(lam / 10.0, 1e-12)
+            if done:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e8:
+                break
+    Hr = np.linalg.inv(Td) @ np.append(h, 1.0).reshape(3, 3) @ Ts
     return Hr / Hr[2, 2] if abs(Hr[2, 2]) > 1e-12 else Hr
 
 
@@ -174,14 +201,30 @@ def fit_homography_plain(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return H / H[2, 2]
 
 
-def _minimal_ok(pts: np.ndarray) -> bool:
-    for tri in itertools.combinations(range(4), 3):
-        a, b, c = pts[list(tri)]
-        area = abs((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
-        scale = max(np.linalg.norm(b - a), np.linalg.norm(c - a), 1e-12)
-        if area < 1e-3 * scale * scale:
-            return False
-    return True
+def _triangle_ok(p: np.ndarray) -> np.ndarray:
+    """``(m, 4, 2)`` minimal samples -> ``(m,)`` True where no three points are (nearly) collinear."""
+    ok = np.ones(p.shape[0], dtype=bool)
+    for i, j, k in itertools.combinations(range(4), 3):
+        a, b, c = p[:, i], p[:, j], p[:, k]
+        area = np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+        scale = np.maximum(np.maximum(np.sum((b - a) ** 2, 1), np.sum((c - a) ** 2, 1)), 1e-24)
+        ok &= area >= 1e-3 * scale
+    return ok
+
+
+def _minimal_homographies(sn: np.ndarray, dn: np.ndarray, subsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Batched 4-point DLT in normalised coordinates: ``(m, 4)`` index rows -> ``(m, 3, 3)`` and validity ``(m,)``."""
+    a, b = sn[subsets], dn[subsets]  # (m, 4, 2)
+    ok = _triangle_ok(a) & _triangle_ok(b)
+    m = subsets.shape[0]
+    ah = np.concatenate([a, np.ones((m, 4, 1))], axis=2)
+    z = np.zeros((m, 4, 3))
+    A = np.empty((m, 8, 9))
+    A[:, 0::2] = np.concatenate([ah, z, -b[:, :, :1] * ah], axis=2)
+    A[:, 1::2] = np.concatenate([z, ah, -b[:, :, 1:] * ah], axis=2)
+    _, sv, vt = np.linalg.svd(A)
+    ok &= sv[:, 7] > 1e-10 * sv[:, 0]
+    return vt[:, -1].reshape(m, 3, 3), ok
 
 
 def fit_homography(
@@ -217,28 +260,28 @@ def fit_homography(
     n = s.shape[0]
     inl = np.ones(n, dtype=bool)
     if ransac and n > 4:
-        best_count, best_cost, best_H = -1, np.inf, None
         if _n_subsets(n) <= _MAX_EXHAUSTIVE:
-            subsets = itertools.combinations(range(n), 4)
+            subsets = np.array(list(itertools.combinations(range(n), 4)))
         else:
             if rng is None:
                 raise ValueError("fit_homography: rng is required for random RANSAC subsets (more than 3000 four-point subsets)")
-            subsets = (rng.choice(n, 4, replace=False) for _ in range(max_iterations))
-        for sub in subsets:
-            idx = np.asarray(sub)
-            if not (_minimal_ok(s[idx]) and _minimal_ok(d[idx])):
-                continue
-            try:
-                H = fit_homography_dlt(s[idx], d[idx])
-            except ValueError:
-                continue
-            err = _transfer_errors(H, s, d)
-            ok = err < threshold_px
-            count = int(ok.sum())
-            cost = float(np.minimum(err, threshold_px).sum())  # MSAC tie-break
-            if count > best_count or (count == best_count and cost < best_cost):
-                best_count, best_cost, best_H = count, cost, H
-        if best_H is None or best_count < 4:
+            subsets = np.argsort(rng.random((max_iterations, n)), axis=1)[:, :4]
+        Ts, Td = _normalising_transform(s), _normalising_transform(d)
+        sn, dn = apply_homography(Ts, s), apply_homography(Td, d)
+        Hs, valid = _minimal_homographies(sn, dn, subsets)
+        Hs = np.linalg.inv(Td) @ Hs[valid] @ Ts
+        if Hs.shape[0] == 0:
+            raise CorrespondenceError(f"{source}: every 4-row subset is degenerate (three points on a line)")
+        sh = np.hstack([s, np.ones((n, 1))])
+        proj = np.einsum("mij,nj->mni", Hs, sh)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            err = np.linalg.norm(proj[..., :2] / proj[..., 2:] - d[None], axis=2)
+        err = np.where(np.isfinite(err), err, np.inf)
+        counts = (err < threshold_px).sum(axis=1)
+        cost = np.minimum(err, threshold_px).sum(axis=1)  # MSAC tie-break
+        best = np.lexsort((cost, -counts))[0]
+        best_count, best_H = int(counts[best]), Hs[best]
+        if best_count < 4:
             raise CorrespondenceError(f"{source}: no 4 rows agree on a homography within {threshold_px} px")
         inl = _transfer_errors(best_H, s, d) < threshold_px
         thr = threshold_px

@@ -99,7 +99,7 @@ def test_near_singular_solution():
     dst = np.array([[0.0, 0.0], [100, 0], [200, 0], [300, 0], [50, 1.0]])
     with pytest.raises(CorrespondenceError, match="near-singular|rank deficient"):
         fit_homography(src, dst, ransac=False)
-    with pytest.raises(CorrespondenceError, match="no 4 rows agree"):
+    with pytest.raises(CorrespondenceError, match="every 4-row subset is degenerate"):
         fit_homography(src, dst)
 
 

@@ -1,0 +1,50 @@
+import json
+
+import numpy as np
+
+from truebox.generator.cli import main
+
+from .test_calibration import _correspondences
+from ._camera import DIST, K, PX_PER_M, SIZE
+
+
+def _write_spec(tmp_path, corr):
+    (tmp_path / "d.mp4").write_bytes(b"")
+    (tmp_path / "r.mp4").write_bytes(b"")  # undecodable: the figure gets a blank roadside panel
+    doc = {
+        "name": "cli",
+        "drone": {"video": "d.mp4", "background": "median"},
+        "ground": {"px_per_m": PX_PER_M, "origin_px": [1000.0, 1000.0]},
+        "roadside": {
+            "video": "r.mp4", "image_size": list(SIZE),
+            "intrinsics": {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]},
+            "distortion": DIST.tolist(), "correspondences": corr.tolist(),
+        },
+    }  # fmt: skip
+    path = tmp_path / "capture.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_calibrate_command_reports_and_writes(tmp_path, capsys):
+    spec = _write_spec(tmp_path, _correspondences(np.random.default_rng(21)))
+    assert main(["calibrate", str(spec), "--out", str(tmp_path / "out")]) == 0
+    text = capsys.readouterr().out
+    assert "inliers 12/13, outliers [5]" in text
+    height = float(text.split(" m, height ")[1].split()[0])
+    pitch = float(text.split("pitch ")[1].split()[0])
+    assert abs(height - 8.0) < 0.2 and abs(pitch - 18.0) < 0.5
+    row5 = text.split("\n")[6].split()
+    assert row5[0] == "5" and float(row5[1]) > 20 and row5[-1] == "NO"
+    saved = json.loads((tmp_path / "out" / "calibration.json").read_text())
+    assert saved["inliers"][5] is False and abs(saved["camera"]["height_m"] - 8.0) < 0.2
+    assert (tmp_path / "out" / "calibration.png").stat().st_size > 10_000
+
+
+def test_calibrate_command_names_the_bad_rows(tmp_path, capsys):
+    corr = _correspondences(np.random.default_rng(22), misclick=None)
+    corr[9, :2] = corr[2, :2]
+    spec = _write_spec(tmp_path, corr)
+    assert main(["calibrate", str(spec), "--no-figure"]) == 1
+    assert "repeated source points at rows 2 and 9" in capsys.readouterr().err
+    assert not (tmp_path / "roadside" / "calibration.json").exists()
