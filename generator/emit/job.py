@@ -279,7 +279,7 @@ def cached_tracks(spec: Any, cache_dir: Path, source: str) -> pa.Table:
         work = final.with_name(final.name + ".work")
         shutil.rmtree(work, ignore_errors=True)
         work.mkdir(parents=True)
-        produced = Path(run_extract(spec, work))
+        produced = Path(run_extract(spec, work, progress=False))
         if produced != work / "tracks.parquet":
             shutil.copyfile(produced, work / "tracks.parquet")
         shutil.rmtree(final, ignore_errors=True)
@@ -308,7 +308,10 @@ def label_capture(spec: Any, cache_dir: Path, source: str) -> LabelledCapture:
     drone_t = times - calib.time_offset_s
     half = 0.5 / spec.fps if spec.fps else 0.0
     keep = (drone_t >= drone[0] - half) & (drone_t <= drone[-1] + half)
-    labels = label_frames(tracks, calib, times[keep], spec.vehicles.classes)
+    # classes the spec does not list (e.g. an unclassified "vehicle") get the spec's default body
+    names = sorted(set(tracks.column("class").to_pylist()))
+    classes = {**{n: spec.vehicle_class(n) for n in names}, **spec.vehicles.classes}
+    labels = label_frames(tracks, calib, times[keep], classes)
     kept = np.flatnonzero(keep)
     w, h = camera.image_size
 
