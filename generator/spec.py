@@ -139,7 +139,7 @@ class KinematicsSpec:
     rts_yaw_noise_rad: float | None = None
     rts_jerk_psd: float = 1.0  # (m/s^3)^2/Hz on d(a_lon)/dt
     rts_lat_accel_psd: float = 0.002  # (m/s^2)^2/Hz on d(v_lat)/dt
-    rts_yaw_accel_psd: float = 0.002  # (rad/s^2)^2/Hz on d(yaw rate)/dt
+    rts_curvature_psd: float = 2e-5  # (1/m)^2 per metre travelled, curvature random walk
 
 
 @dataclass(frozen=True)
@@ -419,7 +419,7 @@ def _parse_gps(c: _Checker, raw: Any, refs: dict[str, float]) -> GpsSpec | None:
 
 
 def _parse_kinematics(c: _Checker, raw: Any) -> KinematicsSpec:
-    rts_keys = ("rts_position_noise_m", "rts_yaw_noise_rad", "rts_jerk_psd", "rts_lat_accel_psd", "rts_yaw_accel_psd")
+    rts_keys = ("rts_position_noise_m", "rts_yaw_noise_rad", "rts_jerk_psd", "rts_lat_accel_psd", "rts_curvature_psd")
     keys = {"smoother", "window", "window_s", "causal", "polyorder", "standstill_speed_mps", *rts_keys}
     k = c.mapping(raw, "kinematics", keys) if raw is not None else {}
     if k is None:

@@ -9,9 +9,13 @@ one vehicle (``spec.gps.point``, the paper's T). The steps:
    logged speed over ground, else the derivative of the ENU positions),
    searched on a grid of a quarter GPS step, then refined to a fraction of a
    sample by a parabola through the peak. Only lags where the two overlap for
-   at least half of the shorter record count.
-2. The drone's P position, speed and heading are interpolated at the GPS
-   times shifted onto the drone clock (heading unwrapped first).
+   at least half of the shorter record count. The offset is then refined on
+   the positions: an offset error ``dt`` moves the drone point by ``v dt``
+   along its path, and the fast part of that (what the drift low-pass does not
+   explain) gives ``dt`` by least squares.
+2. The drone's P position (smoothed by a local cubic over ``drone_window_s``),
+   speed and heading are interpolated at the GPS times shifted onto the drone
+   clock (heading unwrapped first).
 3. Errors (GPS minus drone) in position, speed and heading. The position error
    splits into a slow drift (a local linear fit with Gaussian weights,
    ``drift_window_s`` = 4 sigma wide, which also keeps the ends unbiased) and
@@ -27,6 +31,7 @@ import pyarrow as pa
 
 from truebox.generator.geometry import wrap_angle
 from truebox.generator.gps.io import GpsTrack, to_local_enu
+from truebox.generator.kinematics.smoothing import SavgolSmoother
 from truebox.schemas import tracks as T
 
 __all__ = ["GpsComparison", "compare_gps", "estimate_clock_offset", "gps_speed", "low_pass", "track_at_point"]
@@ -224,10 +229,11 @@ def low_pass(time_s: np.ndarray, values: np.ndarray, window_s: float) -> np.ndar
     return out
 
 
-def track_at_point(table: pa.Table, track_id: int, point: str) -> dict[str, np.ndarray]:
+def track_at_point(table: pa.Table, track_id: int, point: str, smooth_window_s: float | None = None) -> dict[str, np.ndarray]:
     """One track's time, position, speed and heading at ``point``, sorted by time.
 
-    Returns ``{"time_s", "x_m", "y_m", "speed_mps", "heading_rad"}`` of ``(n,)``.
+    Returns ``{"time_s", "x_m", "y_m", "speed_mps", "heading_rad"}`` of ``(n,)``;
+    with ``smooth_window_s`` the positions are a local cubic fit over that window.
     Raises ValueError naming the missing columns (run the kinematics first).
     """
     prefix = "" if point == "C" else f"{point}_"
@@ -245,10 +251,17 @@ def track_at_point(table: pa.Table, track_id: int, point: str) -> dict[str, np.n
     def col(name: str) -> np.ndarray:
         return table[name].to_numpy(zero_copy_only=False)[sel][order].astype(float)
 
-    return {
+    out = {
         "time_s": t[order], "x_m": col(prefix + T.X_M), "y_m": col(prefix + T.Y_M),
         "speed_mps": col(prefix + T.SPEED_MPS), "heading_rad": col(prefix + T.HEADING_RAD),
     }  # fmt: skip
+    ok = np.isfinite(out["x_m"]) & np.isfinite(out["y_m"])
+    if smooth_window_s is not None and ok.sum() >= 8 and np.all(np.diff(out["time_s"][ok]) > 0):
+        fit = SavgolSmoother(half_width_s=0.5 * smooth_window_s, polyorder=3).fit(
+            out["time_s"][ok], np.stack([out["x_m"][ok], out["y_m"][ok]], axis=1)
+        )
+        out["x_m"][ok], out["y_m"][ok] = fit[0, :, 0], fit[0, :, 1]
+    return out
 
 
 def compare_gps(
@@ -263,6 +276,7 @@ def compare_gps(
     drift_window_s: float = 8.0,
     standstill_speed_mps: float = 0.5,
     min_track_s: float = 3.0,
+    drone_window_s: float | None = 1.0,
 ) -> GpsComparison:
     """Compare one drone track at ``point`` with a GPS log.
 
@@ -277,6 +291,10 @@ def compare_gps(
         max_offset_s: bound on the offset search around the records' centres.
         drift_window_s: width of the drift low-pass (4 sigma), seconds.
         standstill_speed_mps: below this speed headings are not compared.
+        drone_window_s: the drone's point positions (measured boxes) are
+            smoothed by a local cubic over this window before they are
+            resampled at the GPS times, so the drone's own frame-to-frame noise
+            stays out of the GPS noise figure; None resamples them raw.
     """
     xy_g = to_local_enu(gps, *origin)
     v_g = gps_speed(gps.time_s, xy_g, gps.speed_mps)
@@ -287,7 +305,7 @@ def compare_gps(
     # robust to a drift of metres, unlike a speed correlation on a steady cruise.
     best: tuple[float, int, float, float] | None = None
     for tid in candidates:
-        d = track_at_point(tracks, tid, point)
+        d = track_at_point(tracks, tid, point, drone_window_s)
         if track_id is None and d["time_s"][-1] - d["time_s"][0] < min_track_s:
             continue
         if offset_s is not None:
@@ -313,14 +331,36 @@ def compare_gps(
     if best is None:
         raise ValueError(f"GPS comparison: no track of at least {min_track_s} s overlaps the GPS log {gps.source}")
     score, tid, off, _ = best
-    d = track_at_point(tracks, tid, point)
-    tq = gps.time_s + off
-    inside = (tq >= d["time_s"][0]) & (tq <= d["time_s"][-1])
-    tq = tq[inside]
-    drone_xy = np.stack([_interp_finite(tq, d["time_s"], d["x_m"]), _interp_finite(tq, d["time_s"], d["y_m"])], axis=1)
-    ok = np.isfinite(drone_xy).all(axis=1)
-    tq, drone_xy = tq[ok], drone_xy[ok]
-    idx = np.flatnonzero(inside)[ok]
+    d = track_at_point(tracks, tid, point, drone_window_s)
+    step = float(np.median(np.diff(gps.time_s)))
+
+    def resample(offset: float):
+        tq = gps.time_s + offset
+        inside = (tq >= d["time_s"][0]) & (tq <= d["time_s"][-1])
+        tq = tq[inside]
+        xy = np.stack([_interp_finite(tq, d["time_s"], d["x_m"]), _interp_finite(tq, d["time_s"], d["y_m"])], axis=1)
+        ok = np.isfinite(xy).all(axis=1)
+        return tq[ok], xy[ok], np.flatnonzero(inside)[ok]
+
+    if offset_s is None:
+        # Sub-sample refinement on positions: with the true offset off + dt,
+        # err ~ drift + v dt, and only v's fast part separates it from the drift.
+        for _ in range(3):
+            tq, drone_xy, idx = resample(off)
+            if tq.size < 8:
+                break
+            err = xy_g[idx] - drone_xy
+            vel = np.stack([np.gradient(drone_xy[:, 0], tq), np.gradient(drone_xy[:, 1], tq)], axis=1)
+            he = err - low_pass(tq, err, drift_window_s)
+            hv = vel - low_pass(tq, vel, drift_window_s)
+            den = float(np.sum(hv * hv))
+            if den < 1e-6 * tq.size:
+                break
+            delta = float(np.sum(he * hv)) / den
+            if abs(delta) > step:
+                break
+            off += delta
+    tq, drone_xy, idx = resample(off)
     if tq.size < 2:
         raise ValueError(f"GPS comparison: fewer than 2 GPS fixes fall inside track {tid}")
     gxy = xy_g[idx]

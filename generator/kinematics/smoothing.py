@@ -286,9 +286,9 @@ class SavgolSmoother:
 # -- Rauch-Tung-Striebel on a planar rigid-body model ------------------------------------
 
 # State: x, y (C, ground), psi (yaw), u, w (velocity of C along / across the body
-# axis), omega (yaw rate), a (du/dt).
+# axis), kappa (path curvature of the body: yaw rate = u * kappa), a (du/dt).
 _NX = 7
-_X, _Y, _PSI, _U, _W, _OM, _A = range(_NX)
+_X, _Y, _PSI, _U, _W, _K, _A = range(_NX)
 
 
 def estimate_noise_std(time_s: np.ndarray, values: np.ndarray) -> float:
@@ -318,19 +318,28 @@ def estimate_noise_std(time_s: np.ndarray, values: np.ndarray) -> float:
 class RtsSmoother:
     """EKF forward + Rauch-Tung-Striebel backward on a planar rigid-body model.
 
-    The state is ``[x, y, psi, u, w, omega, a]``: the position of C, the yaw,
-    the velocity of C in body axes (``u`` along, ``w`` across), the yaw rate and
-    ``du/dt``. The path follows from the yaw and the body velocity,
-    ``d(x, y)/dt = R(psi) (u, w)``, so position and yaw are estimated jointly and
-    the yaw rate agrees with the curvature of the path; ``w`` carries the slip of
-    C (``omega * d_CR`` for a bicycle model) and is free to change slowly, so no
-    single reference point is forced to have zero slip.
+    The state is ``[x, y, psi, u, w, kappa, a]``: the position of C, the yaw,
+    the velocity of C in body axes (``u`` along, ``w`` across), the curvature
+    of the body's motion and ``du/dt``. The yaw rate is ``u * kappa`` and the
+    path follows from the yaw and the body velocity,
+    ``d(x, y)/dt = R(psi) (u, w)``: position and yaw are estimated jointly, the
+    yaw rate agrees with the curvature of the path, and a vehicle that does not
+    move does not turn (a road vehicle cannot yaw on the spot). ``w`` carries
+    the slip of C (``omega * d_CR`` for a bicycle model) and may change slowly,
+    so no reference point is forced to have zero slip.
 
-    Process noise is continuous white noise on ``da/dt`` (``jerk_psd``,
-    (m/s^3)^2/Hz), ``dw/dt`` (``lat_accel_psd``, (m/s^2)^2/Hz) and
-    ``d omega/dt`` (``yaw_accel_psd``, (rad/s^2)^2/Hz). Measurement noise
-    (``position_noise_m``, ``yaw_noise_rad``) is estimated per track from the
-    data (`estimate_noise_std`) when not given, with a floor of 1 mm and 0.1 mrad.
+    Process noise, continuous white noise: ``da/dt`` (``jerk_psd``, (m/s^3)^2/Hz);
+    ``dw/dt`` (``lat_accel_psd``, (m/s^2)^2/Hz); curvature as a random walk in
+    travelled distance (``curvature_psd``, (1/m)^2 per metre); a small direct
+    yaw noise (``yaw_psd``, rad^2/s) absorbs what the model leaves out. The
+    ``w`` and curvature noises scale with ``|u| + 0.2 m/s``, so both freeze at
+    standstill. Measurement noise (``position_noise_m``, ``yaw_noise_rad``) is
+    estimated per track from the data (`estimate_noise_std`) when not given,
+    with a floor of 1 mm and 0.1 mrad.
+
+    With ``adapt`` the process noise is scaled per track by the factor in
+    ``scales`` that maximises the likelihood of the measurements (forward
+    passes only), so one setting serves a creeping car and a sharp turn.
 
     Args:
         causal: forward filter only (online estimate at each time).
@@ -342,69 +351,123 @@ class RtsSmoother:
         yaw_noise_rad: float | None = None,
         jerk_psd: float = 1.0,
         lat_accel_psd: float = 0.002,
-        yaw_accel_psd: float = 0.002,
+        curvature_psd: float = 2e-5,
+        yaw_psd: float = 1e-6,
         causal: bool = False,
+        adapt: bool = True,
+        scales: tuple[float, ...] = (0.3, 3.0, 30.0),
     ):
         self.position_noise_m = position_noise_m
         self.yaw_noise_rad = yaw_noise_rad
         self.jerk_psd = jerk_psd
         self.lat_accel_psd = lat_accel_psd
-        self.yaw_accel_psd = yaw_accel_psd
+        self.curvature_psd = curvature_psd
+        self.yaw_psd = yaw_psd
         self.causal = causal
+        self.adapt = adapt
+        self.scales = tuple(scales)
+        self.last_scale = 1.0
 
     @staticmethod
     def _predict(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Midpoint propagation of the state over ``dt``; returns the new state and its Jacobian."""
-        psi, u, w, om, a = s[_PSI], s[_U], s[_W], s[_OM], s[_A]
-        pm = psi + 0.5 * om * dt
+        psi, u, w, k, a = s[_PSI], s[_U], s[_W], s[_K], s[_A]
         um = u + 0.5 * a * dt
+        pm = psi + 0.5 * dt * um * k
         c, sn = np.cos(pm), np.sin(pm)
         out = s.copy()
         out[_X] += dt * (um * c - w * sn)
         out[_Y] += dt * (um * sn + w * c)
-        out[_PSI] += om * dt
+        out[_PSI] += dt * um * k
         out[_U] += a * dt
         F = np.eye(_NX)
-        dxp = dt * (-um * sn - w * c)
-        dyp = dt * (um * c - w * sn)
-        F[_X, _PSI], F[_X, _OM], F[_X, _U], F[_X, _W], F[_X, _A] = dxp, 0.5 * dt * dxp, dt * c, -dt * sn, 0.5 * dt * dt * c
-        F[_Y, _PSI], F[_Y, _OM], F[_Y, _U], F[_Y, _W], F[_Y, _A] = dyp, 0.5 * dt * dyp, dt * sn, dt * c, 0.5 * dt * dt * sn
-        F[_PSI, _OM] = dt
+        ax = dt * (-um * sn - w * c)  # d x' / d pm
+        ay = dt * (um * c - w * sn)
+        hk, hk2, hu = 0.5 * dt * k, 0.25 * dt * dt * k, 0.5 * dt * um  # d pm / d (u, a, kappa)
+        F[_X, _PSI], F[_X, _U], F[_X, _W], F[_X, _K], F[_X, _A] = ax, dt * c + ax * hk, -dt * sn, ax * hu, 0.5 * dt * dt * c + ax * hk2
+        F[_Y, _PSI], F[_Y, _U], F[_Y, _W], F[_Y, _K], F[_Y, _A] = ay, dt * sn + ay * hk, dt * c, ay * hu, 0.5 * dt * dt * sn + ay * hk2
+        F[_PSI, _U], F[_PSI, _K], F[_PSI, _A] = dt * k, dt * um, 0.5 * dt * dt * k
         F[_U, _A] = dt
         return out, F
 
-    def _process_noise(self, psi: float, dt: float) -> np.ndarray:
-        qj, ql, qo = self.jerk_psd, self.lat_accel_psd, self.yaw_accel_psd
+    def _process_noise(self, t: np.ndarray, z: np.ndarray, scale: float) -> np.ndarray:
+        """``(n, 7, 7)`` process noise of the step into each sample (the first is unused).
+
+        It is evaluated on a rough pre-fit of the pose (a 0.5 s local quadratic)
+        rather than on the filter state, so it is computed once, vectorised.
+        """
+        pre = SavgolSmoother(half_width_s=0.25, polyorder=2).fit(t, z)
+        psi = pre[0, :, 2]
+        c, sn = np.cos(psi), np.sin(psi)
+        u = np.abs(pre[1, :, 0] * c + pre[1, :, 1] * sn)
+        dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+        speed = u + 0.2
+        qj = self.jerk_psd * np.ones_like(dt)
+        ql = scale * self.lat_accel_psd * speed
+        qk = scale * self.curvature_psd * speed
         d2, d3, d4, d5 = dt**2, dt**3, dt**4, dt**5
-        Q = np.zeros((_NX, _NX))
-        e1 = np.array([np.cos(psi), np.sin(psi)])
-        e2 = np.array([-np.sin(psi), np.cos(psi)])
-        # Jerk drives (along, u, a) as a triple integrator; lateral noise drives (across, w).
-        Q[:2, :2] = qj * d5 / 20.0 * np.outer(e1, e1) + ql * d3 / 3.0 * np.outer(e2, e2)
-        Q[:2, _U] = Q[_U, :2] = qj * d4 / 8.0 * e1
-        Q[:2, _A] = Q[_A, :2] = qj * d3 / 6.0 * e1
-        Q[:2, _W] = Q[_W, :2] = ql * d2 / 2.0 * e2
-        Q[_U, _U], Q[_U, _A], Q[_A, _U], Q[_A, _A] = qj * d3 / 3.0, qj * d2 / 2.0, qj * d2 / 2.0, qj * dt
-        Q[_W, _W] = ql * dt
-        Q[_PSI, _PSI], Q[_PSI, _OM], Q[_OM, _PSI], Q[_OM, _OM] = qo * d3 / 3.0, qo * d2 / 2.0, qo * d2 / 2.0, qo * dt
+        e1 = np.stack([c, sn], axis=1)
+        e2 = np.stack([-sn, c], axis=1)
+        Q = np.zeros((t.size, _NX, _NX))
+        # Jerk drives (along, u, a) as a triple integrator; lateral noise drives (across, w);
+        # curvature noise drives (psi, kappa) through psi' = u kappa.
+        Q[:, :2, :2] = (qj * d5 / 20.0)[:, None, None] * e1[:, :, None] * e1[:, None, :] + (ql * d3 / 3.0)[:, None, None] * e2[:, :, None] * e2[:, None, :]
+        Q[:, :2, _U] = Q[:, _U, :2] = (qj * d4 / 8.0)[:, None] * e1
+        Q[:, :2, _A] = Q[:, _A, :2] = (qj * d3 / 6.0)[:, None] * e1
+        Q[:, :2, _W] = Q[:, _W, :2] = (ql * d2 / 2.0)[:, None] * e2
+        Q[:, _U, _U], Q[:, _A, _A] = qj * d3 / 3.0, qj * dt
+        Q[:, _U, _A] = Q[:, _A, _U] = qj * d2 / 2.0
+        Q[:, _W, _W] = ql * dt
+        Q[:, _PSI, _PSI] = qk * u * u * d3 / 3.0 + self.yaw_psd * dt
+        Q[:, _PSI, _K] = Q[:, _K, _PSI] = qk * u * d2 / 2.0
+        Q[:, _K, _K] = qk * dt
         return Q
+
+    def _forward(self, t, z, R, Q, s, P, store: bool):
+        """EKF pass; returns the log-likelihood of the measurements and, with ``store``, its history."""
+        n = t.size
+        hist = (np.empty((n, _NX)), np.empty((n, _NX, _NX)), np.empty((n, _NX)), np.empty((n, _NX, _NX)), np.empty((n, _NX, _NX))) if store else None
+        loglik = 0.0
+        inv, slogdet = np.linalg.inv, np.linalg.slogdet
+        for k in range(n):
+            if k > 0:
+                s, F = self._predict(s, t[k] - t[k - 1])
+                P = F @ P @ F.T + Q[k]
+                if store:
+                    hist[4][k] = F
+            if store:
+                hist[2][k], hist[3][k] = s, P
+            S = P[:3, :3] + R
+            Si = inv(S)
+            r = z[k] - s[:3]
+            loglik -= 0.5 * (r @ Si @ r + slogdet(S)[1])
+            K = P[:, :3] @ Si  # P H^T S^-1 with H selecting (x, y, psi)
+            s = s + K @ r
+            P = P - K @ P[:3, :]
+            P = 0.5 * (P + P.T)
+            if store:
+                hist[0][k], hist[1][k] = s, P
+        return loglik, hist
 
     def _initial(self, t: np.ndarray, z: np.ndarray, r_pos: float, r_yaw: float) -> tuple[np.ndarray, np.ndarray]:
         k = int(np.searchsorted(t, t[0] + 0.5, side="right"))
         k = max(min(k, t.size), 2)
         tt = t[:k] - t[0]
         s = np.zeros(_NX)
-        fits = [np.polyfit(tt, z[:k, j], 1) for j in range(3)] if k >= 3 else None
-        if fits is not None:
+        if k >= 3:
+            fits = [np.polyfit(tt, z[:k, j], 1) for j in range(3)]
             s[_X], s[_Y], s[_PSI] = fits[0][1], fits[1][1], fits[2][1]
-            vx, vy, s[_OM] = fits[0][0], fits[1][0], fits[2][0]
+            vx, vy, om = fits[0][0], fits[1][0], fits[2][0]
         else:
             s[_X], s[_Y], s[_PSI] = z[0]
             vx, vy = (z[1, :2] - z[0, :2]) / (t[1] - t[0])
+            om = (z[1, 2] - z[0, 2]) / (t[1] - t[0])
         c, sn = np.cos(s[_PSI]), np.sin(s[_PSI])
         s[_U] = vx * c + vy * sn
         s[_W] = -vx * sn + vy * c
-        P = np.diag([r_pos**2 * 4, r_pos**2 * 4, r_yaw**2 * 4, 4.0, 1.0, 0.25, 4.0])
+        s[_K] = om / s[_U] if abs(s[_U]) > 1.0 else 0.0
+        s[_K] = float(np.clip(s[_K], -0.3, 0.3))
+        P = np.diag([r_pos**2 * 4, r_pos**2 * 4, r_yaw**2 * 4, 4.0, 1.0, 0.01, 4.0])
         return s, P
 
     def smooth(self, time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray) -> SmoothedPose:
@@ -424,36 +487,22 @@ class RtsSmoother:
             r_yaw = 0.003 if not np.isfinite(r_yaw) else r_yaw
         r_pos, r_yaw = max(r_pos, 1e-3), max(r_yaw, 1e-4)
         R = np.diag([r_pos**2, r_pos**2, r_yaw**2])
-        H = np.zeros((3, _NX))
-        H[0, _X] = H[1, _Y] = H[2, _PSI] = 1.0
-        s, P = self._initial(t, z, r_pos, r_yaw)
-        xf = np.empty((n, _NX))
-        Pf = np.empty((n, _NX, _NX))
-        xp = np.empty((n, _NX))
-        Pp = np.empty((n, _NX, _NX))
-        Fs = np.empty((n, _NX, _NX))
-        eye = np.eye(_NX)
-        for k in range(n):
-            if k > 0:
-                dt = t[k] - t[k - 1]
-                s, F = self._predict(s, dt)
-                P = F @ P @ F.T + self._process_noise(s[_PSI], dt)
-                Fs[k] = F
-            xp[k], Pp[k] = s, P
-            S = P[:3, :3] + R  # H P H^T + R with H selecting x, y, psi
-            K = np.linalg.solve(S, P[:3, :]).T  # P H^T S^-1 (S symmetric)
-            s = s + K @ (z[k] - s[:3])
-            IKH = eye - K @ H
-            P = IKH @ P @ IKH.T + K @ R @ K.T  # Joseph form keeps P symmetric positive
-            xf[k], Pf[k] = s, P
+        s0, P0 = self._initial(t, z, r_pos, r_yaw)
+        scale = 1.0
+        if self.adapt and n >= 20:
+            # Maximum likelihood over a few process-noise scales: gentle
+            # drivers get a smooth estimate, sharp manoeuvres are not lagged.
+            scores = {m: self._forward(t, z, R, self._process_noise(t, z, m), s0, P0, False)[0] for m in self.scales}
+            scale = max(scores, key=scores.get)
+        _, (xf, Pf, xp, Pp, Fs) = self._forward(t, z, R, self._process_noise(t, z, scale), s0, P0, True)
+        self.last_scale = scale
         xs = xf.copy()
         if not self.causal:
-            Ps = Pf[-1]
             for k in range(n - 2, -1, -1):
-                G = np.linalg.solve(Pp[k + 1], Fs[k + 1] @ Pf[k]).T  # Pf F^T Pp^-1 (Pp symmetric)
+                G = Pf[k] @ Fs[k + 1].T @ np.linalg.inv(Pp[k + 1])
                 xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
-                Ps = Pf[k] + G @ (Ps - Pp[k + 1]) @ G.T
-        psi, u, w, om, a = xs[:, _PSI], xs[:, _U], xs[:, _W], xs[:, _OM], xs[:, _A]
+        psi, u, w, kap, a = xs[:, _PSI], xs[:, _U], xs[:, _W], xs[:, _K], xs[:, _A]
+        om = u * kap
         c, sn = np.cos(psi), np.sin(psi)
         wdot = _derivative(t, w, self.causal)
         alpha = _derivative(t, om, self.causal)
@@ -485,7 +534,7 @@ def make_smoother(spec: KinematicsSpec) -> "MovingAverageSmoother | SavgolSmooth
             yaw_noise_rad=spec.rts_yaw_noise_rad,
             jerk_psd=spec.rts_jerk_psd,
             lat_accel_psd=spec.rts_lat_accel_psd,
-            yaw_accel_psd=spec.rts_yaw_accel_psd,
+            curvature_psd=spec.rts_curvature_psd,
             causal=spec.causal,
         )
     raise ValueError(f"kinematics.smoother: unknown smoother {name!r} (expected moving_average, causal_moving_average, savgol or rts)")

@@ -217,7 +217,7 @@ def test_spec_accepts_rts_noise_keys(tmp_path) -> None:
     from truebox.generator.spec import SpecError, parse_spec
 
     base = {"name": "x", "drone": {"video": "v.mp4", "background": "median"}, "ground": {"px_per_m": 10}}
-    spec = parse_spec({**base, "kinematics": {"smoother": "rts", "rts_yaw_accel_psd": 0.01}}, tmp_path / "s.json", check_files=False)
-    assert spec.kinematics.rts_yaw_accel_psd == 0.01 and spec.kinematics.rts_position_noise_m is None
+    spec = parse_spec({**base, "kinematics": {"smoother": "rts", "rts_curvature_psd": 0.01}}, tmp_path / "s.json", check_files=False)
+    assert spec.kinematics.rts_curvature_psd == 0.01 and spec.kinematics.rts_position_noise_m is None
     with pytest.raises(SpecError, match="rts_jerk_psd"):
         parse_spec({**base, "kinematics": {"rts_jerk_psd": -1}}, tmp_path / "s.json", check_files=False)
