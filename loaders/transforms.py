@@ -1,0 +1,82 @@
+"""Transforms that know the per-object fields of a truebox target.
+
+``torchvision.transforms.v2`` already moves ``boxes``, ``quads`` and ``cuboids``
+with the image (they are tv_tensors). These add what it cannot know:
+dropping an object drops it from every per-object field, and a mirror image
+mirrors the corner order (the front-left corner of a mirrored vehicle is the
+mirror of its front-right).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torchvision import tv_tensors
+from torchvision.transforms import v2
+
+from truebox.loaders.frames import BOXES, object_keys
+
+# FL FR RR RL -> mirrored: the old FR is the new FL, the old RL the new RR
+_QUAD_MIRROR = [1, 0, 3, 2]
+_CUBOID_MIRROR = [1, 0, 3, 2, 5, 4, 7, 6]
+
+
+def select_objects(target: dict, keep: torch.Tensor) -> dict:
+    """``target`` with only the objects where ``keep`` ``(n,)`` bool is true (every per-object field)."""
+    out = dict(target)
+    for k in object_keys(target):
+        v = target[k]
+        sel = v.as_subclass(torch.Tensor)[keep]
+        out[k] = tv_tensors.wrap(sel, like=v) if isinstance(v, tv_tensors.TVTensor) else sel
+    return out
+
+
+class SanitizeObjects(v2.Transform):
+    """Drop objects whose ``boxes`` became degenerate or left the image, from every per-object field.
+
+    The counterpart of ``v2.SanitizeBoundingBoxes`` for truebox targets (which
+    also hold quads, cuboid keypoints, ids and 3D/kinematic labels). Call it
+    after crops (``RandomIoUCrop``, ``RandomCrop``) and affine transforms.
+
+    Args:
+        min_size: minimum width and height of the clamped box, pixels.
+        min_area: minimum area of the clamped box, pixels^2.
+    """
+
+    def __init__(self, min_size: float = 1.0, min_area: float = 1.0):
+        super().__init__()
+        self.min_size = float(min_size)
+        self.min_area = float(min_area)
+
+    def forward(self, *inputs: Any) -> Any:
+        image, target = inputs if len(inputs) == 2 else inputs[0]
+        boxes = target[BOXES]
+        h, w = boxes.canvas_size
+        b = boxes.as_subclass(torch.Tensor)
+        x0, y0 = b[:, 0].clamp(0, w), b[:, 1].clamp(0, h)
+        x1, y1 = b[:, 2].clamp(0, w), b[:, 3].clamp(0, h)
+        bw, bh = x1 - x0, y1 - y0
+        keep = (bw >= self.min_size) & (bh >= self.min_size) & (bw * bh >= self.min_area)
+        target = select_objects(target, keep)
+        target[BOXES] = tv_tensors.wrap(torch.stack([x0, y0, x1, y1], dim=1)[keep], like=boxes)
+        return image, target
+
+
+class RandomHorizontalFlip(v2.RandomHorizontalFlip):
+    """``v2.RandomHorizontalFlip`` that also keeps corners in FL FR RR RL order.
+
+    Quads (``XYXYXYXY`` boxes) and ``(n, 8, 2)`` cuboid keypoints are flipped and
+    their corners re-ordered so the first is still the vehicle's front-left in the
+    mirrored image. 3D and kinematic labels are left as they are (a mirrored image
+    is not a view of the same scene).
+    """
+
+    def transform(self, inpt: Any, params: dict[str, Any]) -> Any:
+        out = super().transform(inpt, params)
+        if isinstance(out, tv_tensors.BoundingBoxes) and out.format == tv_tensors.BoundingBoxFormat.XYXYXYXY:
+            t = out.as_subclass(torch.Tensor).reshape(-1, 4, 2)[:, _QUAD_MIRROR].reshape(-1, 8)
+            return tv_tensors.wrap(t, like=out)
+        if isinstance(out, tv_tensors.KeyPoints) and out.dim() == 3 and out.shape[1] == 8:
+            return tv_tensors.wrap(out.as_subclass(torch.Tensor)[:, _CUBOID_MIRROR], like=out)
+        return out
