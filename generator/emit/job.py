@@ -587,6 +587,8 @@ def _remove_unplanned(out: Path, keep: set[str], images: dict[str, set[str]]) ->
             for p in sorted(d.glob("*.jpg")):
                 if p.name not in wanted:
                     p.unlink()
+            if not wanted and not any(d.iterdir()):
+                d.rmdir()
 
 
 def assemble(
@@ -659,7 +661,7 @@ def assemble(
     done: list[FileRecord] = [previous[p.path] for p in frames_plans + tracks_plans if p.path in previous]
     replace(base, files=tuple(done)).write(mpath)
 
-    keep = {p.path for p in frames_plans + tracks_plans} | {C.annotations_path(s) for s in rule.splits}
+    keep = {p.path for p in frames_plans + tracks_plans} | {C.annotations_path(p.split) for p in frames_plans}
     _remove_unplanned(out, keep, image_names)
 
     def commit(rec: FileRecord) -> None:

@@ -30,6 +30,7 @@ def test_pycocotools_self_evaluation_gives_ap_one(dataset):
     assert len(gt.getCatIds()) == len(C.CATEGORIES)
 
 
+@pytest.mark.slow  # importing torchvision dominates
 def test_torchvision_coco_detection_reads_images_and_targets(dataset):
     from torchvision.datasets import CocoDetection
 

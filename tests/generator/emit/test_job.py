@@ -149,3 +149,27 @@ def test_video_times_and_frames_from_pyav(tmp_path):
     assert [i for i, _, _ in decoded] == list(range(10))
     np.testing.assert_allclose([t for _, t, _ in decoded], times)
     assert decoded[3][2].shape == (48, 64, 3) and abs(int(decoded[3][2].mean()) - 60) < 6
+
+
+def test_cli_generates_a_synthetic_capture_end_to_end(synth_capture_small, tmp_path, capsys):
+    from truebox.generator.cli import main
+
+    out = tmp_path / "ds"
+    argv = ["generate", str(synth_capture_small), "--out", str(out), "--source", "truth", "--split-rule", "single:train", "--no-progress", "--jpeg-quality", "85"]
+    assert main(argv) == 0
+    assert "train:" in capsys.readouterr().out
+    report = validate_dataset(out)
+    assert report.ok, report.text()
+    assert report.frames > 0 and report.objects > 0 and report.max_reprojection_px < 0.01
+    m = Manifest.load(out / "manifest.json")
+    assert m.options["jpeg_quality"] == 85 and m.captures[0].spec_file == "capture.json"
+    assert main(argv) == 0  # a rerun reuses everything
+    assert validate_dataset(out).ok
+
+
+def test_cli_reports_bad_arguments(tmp_path, capsys):
+    from truebox.generator.cli import main
+
+    spec = write_spec(tmp_path, "c")
+    assert main(["generate", str(spec), "--out", str(tmp_path / "o"), "--split-rule", "capture:train=2"]) == 1
+    assert "fraction must be in (0, 1]" in capsys.readouterr().err
