@@ -168,12 +168,17 @@ def calibrate_points(
     ransac: bool = True,
     refine: bool = True,
     pnp: bool = True,
+    plate_noise_ratio: float = 1.0,
     source: str = "roadside.correspondences",
 ) -> RoadsideCalibration:
     """Calibrate from ``(n, 4)`` rows [u_plate, v_plate, u_road_raw, v_road_raw].
 
-    ``ransac``/``refine``/``pnp`` switch off the robust steps (for comparisons with the
-    paper's plain fit). Raises CorrespondenceError, LensError or PoseError naming the problem.
+    Both views' points are clicked, so both are noisy: ``plate_noise_ratio`` is the plate
+    click noise relative to the roadside's (1: alike). Errors are weighed accordingly
+    (a plate pixel near the roadside camera spans many roadside pixels). ``threshold_px``
+    is in roadside click-noise pixels. ``ransac``/``refine``/``pnp`` switch off the robust
+    steps (for comparisons with the paper's plain fit). Raises CorrespondenceError,
+    LensError or PoseError naming the problem.
     """
     corr = np.asarray(correspondences, dtype=np.float64)
     if corr.ndim != 2 or corr.shape[1] != 4:
@@ -184,14 +189,25 @@ def calibrate_points(
 
     check_correspondences(plate, raw, dst_size=image_size, source=source)
     ideal = lens.undistort_pixels(raw)
-    fit: HomographyFit = fit_homography(plate, ideal, threshold_px=threshold_px, ransac=ransac, refine=refine, source=source)
+    h = 0.5
+    d_du = (lens.undistort_pixels(raw + [h, 0.0]) - lens.undistort_pixels(raw - [h, 0.0])) / (2 * h)
+    d_dv = (lens.undistort_pixels(raw + [0.0, h]) - lens.undistort_pixels(raw - [0.0, h])) / (2 * h)
+    undist_jac = np.stack([d_du, d_dv], axis=-1)  # (n, 2, 2): d(ideal px)/d(raw px)
+    ratio = plate_noise_ratio if refine else 0.0
+    fit: HomographyFit = fit_homography(
+        plate, ideal, threshold_px=threshold_px, ransac=ransac, refine=refine, source=source,
+        src_noise_ratio=ratio, dst_jacobians=undist_jac,
+    )  # fmt: skip
     Hg = np.asarray(H_ground_from_plate, dtype=np.float64)
     ground = apply_homography(Hg, plate)
+    g_du = (apply_homography(Hg, plate + [h, 0.0]) - apply_homography(Hg, plate - [h, 0.0])) / (2 * h)
+    g_dv = (apply_homography(Hg, plate + [0.0, h]) - apply_homography(Hg, plate - [0.0, h])) / (2 * h)
+    ground_jac = np.stack([g_du, g_dv], axis=-1)  # (n, 2, 2): d(ground m)/d(plate px)
     H_img_from_ground = fit.H @ np.linalg.inv(Hg)
     inl = fit.inliers
     R, t = pose_from_homography(H_img_from_ground, lens.K, ground[inl])
     if pnp:
-        R, t = refine_pose(R, t, ground[inl], raw[inl], lens)
+        R, t = refine_pose(R, t, ground[inl], raw[inl], lens, ground_jacobians=ground_jac[inl], src_noise_ratio=plate_noise_ratio)
     cam = np.column_stack([ground, np.zeros(len(ground))]) @ R.T + t
     pose_res = np.linalg.norm(lens.project(cam) - raw, axis=1)
     try:

@@ -41,6 +41,7 @@ class HomographyFit:
         condition_number: ratio of the largest to the second smallest singular value of the
             normalised DLT system on the inliers (large: the solution is poorly determined).
         rms_px: RMS transfer error of the inliers.
+        whitened: ``(n,)`` transfer error in units of the click noise (see ``src_noise_ratio``).
     """
 
     H: np.ndarray
@@ -50,6 +51,7 @@ class HomographyFit:
     threshold_px: float
     condition_number: float
     rms_px: float
+    whitened: np.ndarray
 
     @property
     def outliers(self) -> np.ndarray:
@@ -113,6 +115,53 @@ def _transfer_errors(H: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndar
     return np.where(np.isfinite(err), err, np.inf)
 
 
+def _h_jacobians(H: np.ndarray, src: np.ndarray) -> np.ndarray:
+    """``(..., 3, 3)`` homographies, ``(n, 2)`` points -> ``(..., n, 2, 2)`` d(dst)/d(src)."""
+    x, y = src[:, 0], src[:, 1]
+    h = H[..., None, :, :]
+    w = h[..., 2, 0] * x + h[..., 2, 1] * y + h[..., 2, 2]
+    u = (h[..., 0, 0] * x + h[..., 0, 1] * y + h[..., 0, 2]) / w
+    v = (h[..., 1, 0] * x + h[..., 1, 1] * y + h[..., 1, 2]) / w
+    J = np.empty(w.shape + (2, 2))
+    J[..., 0, 0] = (h[..., 0, 0] - u * h[..., 2, 0]) / w
+    J[..., 0, 1] = (h[..., 0, 1] - u * h[..., 2, 1]) / w
+    J[..., 1, 0] = (h[..., 1, 0] - v * h[..., 2, 0]) / w
+    J[..., 1, 1] = (h[..., 1, 1] - v * h[..., 2, 1]) / w
+    return J
+
+
+def _covariances(H: np.ndarray, src: np.ndarray, src_ratio: float, dst_jac: np.ndarray | None) -> np.ndarray:
+    """Transfer-error covariance per point, in units of the destination click noise: ``(..., n, 2, 2)``.
+
+    ``C = r^2 J_H J_H^T + J_d J_d^T``: source clicks (noise ``r`` times the destination's)
+    carried through H, plus destination clicks carried through ``J_d`` (identity when the
+    destination points are the measured ones; the undistortion Jacobian when they were
+    undistorted first). First order (Sampson-like) errors-in-both-images model.
+    """
+    n = src.shape[0]
+    D = np.broadcast_to(np.eye(2), (n, 2, 2)) if dst_jac is None else dst_jac
+    C = D @ np.swapaxes(D, -1, -2)
+    if src_ratio > 0:
+        J = _h_jacobians(H, src)
+        C = C + src_ratio**2 * (J @ np.swapaxes(J, -1, -2))
+    return np.broadcast_to(C, np.broadcast_shapes(C.shape, np.shape(H)[:-2] + (n, 2, 2)))
+
+
+def _whitened(e: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """``(..., 2)`` errors and ``(..., 2, 2)`` covariances -> ``(..., 2)`` errors whitened by the Cholesky factor."""
+    l11 = np.sqrt(C[..., 0, 0])
+    l21 = C[..., 1, 0] / l11
+    l22 = np.sqrt(np.maximum(C[..., 1, 1] - l21 * l21, 1e-300))
+    z1 = e[..., 0] / l11
+    return np.stack([z1, (e[..., 1] - l21 * z1) / l22], axis=-1)
+
+
+def _whitened_errors(H: np.ndarray, src: np.ndarray, dst: np.ndarray, src_ratio: float, dst_jac: np.ndarray | None) -> np.ndarray:
+    e = apply_homography(H, src) - dst
+    z = np.linalg.norm(_whitened(e, _covariances(H, src, src_ratio, dst_jac)), axis=-1)
+    return np.where(np.isfinite(z), z, np.inf)
+
+
 def _condition(src: np.ndarray, dst: np.ndarray) -> float:
     Ts, Td = _normalising_transform(src), _normalising_transform(dst)
     sn, dn = apply_homography(Ts, src), apply_homography(Td, dst)
@@ -123,11 +172,18 @@ def _condition(src: np.ndarray, dst: np.ndarray) -> float:
     return float(sv[0] / max(sv[7], 1e-300))
 
 
-def _refine_lm(H: np.ndarray, src: np.ndarray, dst: np.ndarray, iterations: int = 50) -> np.ndarray:
-    """Levenberg-Marquardt on the destination transfer error, in normalised coordinates.
+def _refine_lm(
+    H: np.ndarray, src: np.ndarray, dst: np.ndarray, src_ratio: float = 0.0, dst_jac: np.ndarray | None = None, iterations: int = 50
+) -> np.ndarray:
+    """Levenberg-Marquardt on the (whitened) transfer error, in normalised coordinates.
 
     Normalisation keeps h33 away from 0, so it is fixed to 1 (8 parameters, no scale gauge).
+    The whitening (see :func:`_covariances`) is taken at the starting H.
     """
+    C = _covariances(H, src, src_ratio, dst_jac)
+    l11 = np.sqrt(C[:, 0, 0])
+    l21 = C[:, 1, 0] / l11
+    l22 = np.sqrt(np.maximum(C[:, 1, 1] - l21 * l21, 1e-300))
     Ts, Td = _normalising_transform(src), _normalising_transform(dst)
     sn, dn = apply_homography(Ts, src), apply_homography(Td, dst)
     Hn = Td @ H @ np.linalg.inv(Ts)
@@ -143,8 +199,11 @@ def _refine_lm(H: np.ndarray, src: np.ndarray, dst: np.ndarray, iterations: int 
         v = (p[3] * x + p[4] * y + p[5]) / w
         ju = np.stack([x, y, one, zero, zero, zero, -u * x, -u * y], axis=1) / w[:, None]
         jv = np.stack([zero, zero, zero, x, y, one, -v * x, -v * y], axis=1) / w[:, None]
-        r = np.concatenate([u - dn[:, 0], v - dn[:, 1]])
-        return r, np.vstack([ju, jv])
+        z1 = (u - dn[:, 0]) / l11
+        z2 = (v - dn[:, 1] - l21 * z1) / l22
+        jz1 = ju / l11[:, None]
+        jz2 = (jv - l21[:, None] * jz1) / l22[:, None]
+        return np.concatenate([z1, z2]), np.vstack([jz1, jz2])
 
     r, J = residual_and_jacobian(h)
     cost = float(r @ r)
@@ -181,9 +240,13 @@ def _check_singular(H: np.ndarray, src: np.ndarray, dst: np.ndarray, rows: np.nd
         )
 
 
-def _fit(src: np.ndarray, dst: np.ndarray, refine: bool) -> np.ndarray:
+def _fit(src: np.ndarray, dst: np.ndarray, refine: bool, src_ratio: float = 0.0, dst_jac: np.ndarray | None = None) -> np.ndarray:
     H = fit_homography_dlt(src, dst)
-    return _refine_lm(H, src, dst) if refine and src.shape[0] > 4 else H
+    if not refine or src.shape[0] <= 4:
+        return H
+    for _ in range(2):  # re-take the whitening at the refined H once
+        H = _refine_lm(H, src, dst, src_ratio, dst_jac)
+    return H
 
 
 def fit_homography_plain(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -234,6 +297,8 @@ def fit_homography(
     threshold_px: float = 4.0,
     ransac: bool = True,
     refine: bool = True,
+    src_noise_ratio: float = 0.0,
+    dst_jacobians: np.ndarray | None = None,
     rng: np.random.Generator | None = None,
     max_iterations: int = 2000,
     source: str = "correspondences",
@@ -243,11 +308,17 @@ def fit_homography(
 
     Args:
         src, dst: ``(n, 2)`` pairs, n >= 4.
-        threshold_px: inlier threshold on the destination transfer error. The final
-            threshold is the larger of this and 3 sigma of the inlier noise.
+        threshold_px: inlier threshold on the (whitened) transfer error, in destination
+            click-noise pixels. The final threshold is the larger of this and 3 sigma of
+            the inlier noise.
         ransac: reject outliers (a mis-click); every 4-subset is tried when there are at
             most 3000 of them, else ``max_iterations`` random ones drawn from ``rng``.
-        refine: Levenberg-Marquardt on the transfer error after the linear fit.
+        refine: Levenberg-Marquardt on the whitened transfer error after the linear fit.
+        src_noise_ratio: click noise of the source points relative to the destination's
+            (0: source exact, plain transfer error; 1: both images clicked alike). Source
+            noise is carried through H, so points where H magnifies weigh less.
+        dst_jacobians: ``(n, 2, 2)`` d(dst)/d(measured pixel) when ``dst`` was derived from
+            the measured pixels (e.g. undistorted); None for identity.
         rng: random generator for the random-subset case (required only then).
         source: name used in error messages (a spec key).
         dst_size: ``(width, height)``: destination points must lie inside it.
@@ -258,6 +329,17 @@ def fit_homography(
     """
     s, d = check_correspondences(src, dst, dst_size=dst_size, source=source)
     n = s.shape[0]
+    if src_noise_ratio < 0:
+        raise ValueError(f"src_noise_ratio must be >= 0, got {src_noise_ratio}")
+    Dj = None if dst_jacobians is None else np.asarray(dst_jacobians, dtype=np.float64).reshape(n, 2, 2)
+    r = float(src_noise_ratio)
+
+    def fit(rows: np.ndarray) -> np.ndarray:
+        return _fit(s[rows], d[rows], refine, r, None if Dj is None else Dj[rows])
+
+    def errors(H: np.ndarray) -> np.ndarray:
+        return _whitened_errors(H, s, d, r, Dj)
+
     inl = np.ones(n, dtype=bool)
     if ransac and n > 4:
         if _n_subsets(n) <= _MAX_EXHAUSTIVE:
@@ -275,19 +357,22 @@ def fit_homography(
         sh = np.hstack([s, np.ones((n, 1))])
         proj = np.einsum("mij,nj->mni", Hs, sh)
         with np.errstate(divide="ignore", invalid="ignore"):
-            err = np.linalg.norm(proj[..., :2] / proj[..., 2:] - d[None], axis=2)
+            e = proj[..., :2] / proj[..., 2:] - d[None]
+            err = np.linalg.norm(_whitened(e, _covariances(Hs, s, r, Dj)), axis=-1)
         err = np.where(np.isfinite(err), err, np.inf)
         counts = (err < threshold_px).sum(axis=1)
         cost = np.minimum(err, threshold_px).sum(axis=1)  # MSAC tie-break
         best = np.lexsort((cost, -counts))[0]
-        best_count, best_H = int(counts[best]), Hs[best]
-        if best_count < 4:
+        if counts[best] < 4:
             raise CorrespondenceError(f"{source}: no 4 rows agree on a homography within {threshold_px} px")
-        inl = _transfer_errors(best_H, s, d) < threshold_px
+        inl = errors(Hs[best]) < threshold_px
         thr = threshold_px
         for _ in range(3):
-            H = _fit(s[inl], d[inl], refine)
-            err = _transfer_errors(H, s, d)
+            try:
+                H = fit(inl)
+            except ValueError:
+                break
+            err = errors(H)
             dof = max(2 * int(inl.sum()) - 8, 1)
             sigma = float(np.sqrt(np.sum(err[inl] ** 2) / dof))
             thr = max(threshold_px, 3.0 * sigma)
@@ -299,7 +384,7 @@ def fit_homography(
         thr = float("inf")
     rows = np.flatnonzero(inl)
     try:
-        H = _fit(s[inl], d[inl], refine)
+        H = fit(inl)
     except ValueError as exc:
         raise CorrespondenceError(f"{source}: rows {rows.tolist()}: {exc}") from exc
     _check_singular(H, s, d, rows, source)
@@ -311,7 +396,7 @@ def fit_homography(
         if keep.sum() < 4:
             continue
         try:
-            loo[i] = _transfer_errors(_fit(s[keep], d[keep], refine), s[i : i + 1], d[i : i + 1])[0]
+            loo[i] = _transfer_errors(fit(keep), s[i : i + 1], d[i : i + 1])[0]
         except ValueError:
             continue
     return HomographyFit(
@@ -322,6 +407,7 @@ def fit_homography(
         threshold_px=float(thr),
         condition_number=_condition(s[inl], d[inl]),
         rms_px=float(np.sqrt(np.mean(err[inl] ** 2))),
+        whitened=errors(H),
     )
 
 

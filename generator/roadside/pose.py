@@ -91,36 +91,106 @@ def pose_from_homography(H_img_from_ground: np.ndarray, K: np.ndarray, ground_xy
 
 
 def refine_pose(
-    R: np.ndarray, t: np.ndarray, ground_xy: np.ndarray, raw_px: np.ndarray, lens: LensModel
+    R: np.ndarray,
+    t: np.ndarray,
+    ground_xy: np.ndarray,
+    raw_px: np.ndarray,
+    lens: LensModel,
+    *,
+    ground_jacobians: np.ndarray | None = None,
+    src_noise_ratio: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Refine ``(R, t)`` by ``cv2.solvePnP`` (SOLVEPNP_ITERATIVE, extrinsic guess) on ground points.
+    """Refine ``(R, t)`` on ground points: ``cv2.solvePnP`` (SOLVEPNP_ITERATIVE, extrinsic guess),
+    then, when the ground points are noisy too, a whitened Levenberg-Marquardt.
 
     Args:
         ground_xy: ``(n, 2)`` ground positions (Z = 0), metres; n >= 4.
         raw_px: ``(n, 2)`` their raw roadside pixels.
-        lens: intrinsics and distortion (fisheye points are undistorted first).
+        lens: intrinsics and distortion (fisheye points are undistorted for solvePnP).
+        ground_jacobians: ``(n, 2, 2)`` d(ground m)/d(plate px) where the ground points
+            come from clicked plate pixels.
+        src_noise_ratio: plate click noise relative to the roadside's. With > 0 each
+            point's reprojection error is whitened by ``I + r^2 J J^T`` (J: roadside px
+            per plate px through the pose), so a plate click near the camera, where a
+            plate pixel spans many roadside pixels, weighs less.
 
     Returns:
         ``(R (3, 3), t (3,))`` world -> camera.
     """
     import cv2
 
-    obj = np.column_stack([np.asarray(ground_xy, np.float64), np.zeros(len(ground_xy))])
-    img = np.asarray(raw_px, dtype=np.float64)
+    g = np.asarray(ground_xy, np.float64)
+    obj = np.column_stack([g, np.zeros(len(g))])
+    raw = np.asarray(raw_px, dtype=np.float64)
     if lens.fisheye:
-        img, dist = lens.undistort_pixels(img), np.zeros(5)
+        img, dist = lens.undistort_pixels(raw), np.zeros(5)
     else:
+        img = raw
         dist = np.zeros(8)
         dist[: lens.dist.size] = lens.dist
-    rvec, _ = cv2.Rodrigues(R)
+    rvec, _ = cv2.Rodrigues(np.asarray(R, np.float64))
     ok, rvec, tvec = cv2.solvePnP(
         obj, img, lens.K, dist, rvec=rvec.copy(), tvec=np.asarray(t, np.float64).reshape(3, 1).copy(),
         useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE,
     )  # fmt: skip
     if not ok:
-        return np.asarray(R, np.float64), np.asarray(t, np.float64)
-    Rr, _ = cv2.Rodrigues(rvec)
-    return Rr, tvec.ravel()
+        rvec, tvec = cv2.Rodrigues(np.asarray(R, np.float64))[0], np.asarray(t, np.float64).reshape(3, 1)
+    p = np.r_[rvec.ravel(), tvec.ravel()]
+    if src_noise_ratio > 0 and ground_jacobians is not None:
+        p = _whitened_pose_lm(p, obj, raw, lens, np.asarray(ground_jacobians, np.float64), float(src_noise_ratio))
+    Rr, _ = cv2.Rodrigues(p[:3])
+    return Rr, p[3:].copy()
+
+
+def _project_pose(p: np.ndarray, obj: np.ndarray, lens: LensModel) -> np.ndarray:
+    import cv2
+
+    Rm, _ = cv2.Rodrigues(p[:3])
+    return lens.project(obj @ Rm.T + p[3:])
+
+
+def _whitened_pose_lm(p: np.ndarray, obj: np.ndarray, raw: np.ndarray, lens: LensModel, Jg: np.ndarray, r: float, iterations: int = 30) -> np.ndarray:
+    """LM over (rvec, t) on reprojection errors whitened by ``I + r^2 J_P J_P^T``."""
+    eps = 1e-4  # metres, for the ground -> pixel Jacobian
+    base = _project_pose(p, obj, lens)
+    dx = (_project_pose(p, obj + [eps, 0, 0], lens) - base) / eps
+    dy = (_project_pose(p, obj + [0, eps, 0], lens) - base) / eps
+    Jpix_ground = np.stack([dx, dy], axis=-1)  # (n, 2, 2): d(px)/d(ground m)
+    JP = Jpix_ground @ Jg  # d(px)/d(plate px)
+    C = np.eye(2) + r * r * (JP @ np.swapaxes(JP, 1, 2))
+    Linv = np.linalg.inv(np.linalg.cholesky(C))
+
+    def resid(q: np.ndarray) -> np.ndarray:
+        e = _project_pose(q, obj, lens) - raw
+        return np.einsum("nij,nj->ni", Linv, e).ravel()
+
+    z = resid(p)
+    cost = float(z @ z)
+    lam = 1e-3
+    for _ in range(iterations):
+        J = np.empty((z.size, 6))
+        for k in range(6):
+            h = 1e-6 * max(1.0, abs(p[k]))
+            q = p.copy()
+            q[k] += h
+            J[:, k] = (resid(q) - z) / h
+        A, b = J.T @ J, J.T @ z
+        try:
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -b)
+        except np.linalg.LinAlgError:
+            break
+        z_new = resid(p + step)
+        c_new = float(z_new @ z_new)
+        if np.isfinite(c_new) and c_new < cost:
+            done = cost - c_new <= 1e-12 * cost
+            p, z, cost, lam = p + step, z_new, c_new, max(lam / 10, 1e-12)
+            if done:
+                break
+        else:
+            lam *= 10
+            if lam > 1e8:
+                break
+    return p
 
 
 def focal_from_homography(H_img_from_ground: np.ndarray, principal_point: tuple[float, float]) -> float:
