@@ -153,7 +153,7 @@ def main() -> None:
     q = ev.evaluate()
     t_quad = time.perf_counter() - t
     print(f"quad AP (polygon IoU, rotated quads): {t_quad:.3f} s ({t_pairs:.3f} s of it polygon IoU of "
-          f"{ev._pair_iou.shape[0]} pairs); AP {q.stats['AP']:.4f}; box-evaluation ratio {t_quad / t_us:.2f}")  # fmt: skip
+          f"{ev.n_pairs} pairs); AP {q.stats['AP']:.4f}; box-evaluation ratio {t_quad / t_us:.2f}")  # fmt: skip
     bench_model(batch=8, iters=20)
 
 

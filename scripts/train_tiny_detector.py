@@ -369,6 +369,10 @@ def train(args) -> None:
         loss.backward()
         opt.step()
         sched.step()
+        if args.export_every and step and step % args.export_every == 0:
+            model.eval()
+            export(model, Path(args.out))
+            model.train()
         if step % 100 == 0 or step == steps - 1:
             print(f"step {step:5d}  loss {loss.item():.3f}  focal {focal.item() / n_pos.item():.3f}  giou {box_loss.item():.3f}  {time.perf_counter() - t0:.0f} s")
     model.eval()
@@ -427,6 +431,7 @@ def main(argv=None) -> int:
     ap.add_argument("--lr", type=float, default=4e-3)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--export-every", type=int, default=0, help="also export every this many steps (0: only at the end)")
     ap.add_argument("--eval-images", type=int, default=200, help="rendered held-out frames scored after training (0: none)")
     ap.add_argument("--write-dataset", default=None, help="only write a rendered dataset folder (train/test splits) here")
     args = ap.parse_args(argv)

@@ -26,6 +26,7 @@ that names the outputs it saw.
 from __future__ import annotations
 
 import ast
+import copy
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -316,10 +317,11 @@ class Adapter:
 
     name = ""
     preprocess: Preprocess = Preprocess()
+    output_specs: tuple[OutputSpec, ...] = ()  # set by select_adapter
 
     def with_input_size(self, size_hw: tuple[int, int] | None, batched: bool = True) -> "Adapter":
-        new = object.__new__(type(self))
-        new.__dict__.update(self.__dict__)
+        """A copy of this adapter for a network input of ``size_hw`` (None: each image's own size)."""
+        new = copy.copy(self)
         new.preprocess = replace(self.preprocess, size_hw=size_hw, batched=batched)
         return new
 
@@ -488,8 +490,6 @@ class EndToEndAdapter(Adapter):
             result.append(Detections(_to_image_boxes(bx[keep], info), sc[keep], lb[keep].astype(np.int64)))
         return result
 
-    output_specs: Sequence[OutputSpec] = ()
-
 
 class TorchvisionAdapter(Adapter):
     """torchvision detection exports: ``boxes (N, 4)``, ``labels (N,)``, ``scores (N,)`` for one image.
@@ -511,8 +511,6 @@ class TorchvisionAdapter(Adapter):
         if None in (ib, il, isc):
             return False
         return len(specs[ib].shape) == 2 and len(specs[il].shape) == 1 and len(specs[isc].shape) == 1
-
-    output_specs: Sequence[OutputSpec] = ()
 
     def decode(self, outputs, infos):
         if len(infos) != 1:

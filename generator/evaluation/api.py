@@ -199,6 +199,24 @@ def _category_map(
     return {i: cid for i, cid in enumerate(ids)}
 
 
+def _input_size(runner: ModelRunner, adapter: Adapter) -> tuple[int, int] | None:
+    """Network input (h, w): the model's static size, else its ``imgsz`` metadata, else the adapter's default."""
+    if isinstance(adapter, TorchvisionAdapter):
+        return None
+    h, w = runner.input_shape[-2], runner.input_shape[-1]
+    if h is not None and w is not None:
+        return (h, w)
+    raw = runner.metadata.get("imgsz")
+    if raw:
+        try:
+            size = json.loads(raw)
+            size = [size, size] if isinstance(size, int) else size
+            return (int(size[0]), int(size[1]))
+        except (json.JSONDecodeError, TypeError, ValueError, IndexError):
+            raise ValueError(f"model metadata 'imgsz' must be [h, w] or an int, got {raw!r}") from None
+    return adapter.preprocess.size_hw
+
+
 def _batches(n: int, size: int):
     for s in range(0, n, size):
         yield range(s, min(n, s + size))
@@ -255,16 +273,11 @@ def evaluate(
         specs = runner.probe()
         chosen = select_adapter(specs, runner.metadata, adapter)
     if runner is not None and runner.input_shape is not None:
-        shape = runner.input_shape
-        if isinstance(chosen, TorchvisionAdapter) or shape[-1] is None or shape[-2] is None:
-            size = None if isinstance(chosen, TorchvisionAdapter) else chosen.preprocess.size_hw
-        else:
-            size = (shape[-2], shape[-1])
-        chosen = chosen.with_input_size(size, batched=len(shape) == 4)
-        if len(shape) == 4 and shape[0] == 1:
-            batch_size = 1
-    if chosen.preprocess.size_hw is None or not chosen.preprocess.batched:
-        batch_size = 1 if not isinstance(chosen, CallableAdapter) else batch_size
+        chosen = chosen.with_input_size(_input_size(runner, chosen), batched=len(runner.input_shape) == 4)
+        if len(runner.input_shape) == 4 and runner.input_shape[0] == 1:
+            batch_size = 1  # a static batch of one
+    if not isinstance(chosen, CallableAdapter) and (chosen.preprocess.size_hw is None or not chosen.preprocess.batched):
+        batch_size = 1  # images of their own size cannot be stacked
     batch_size = max(int(batch_size), 1)
 
     names = model_class_names(runner.metadata) if runner is not None else None
@@ -401,10 +414,11 @@ def _errors_3d(annotations: Sequence[dict], det3d: dict) -> dict | None:
     tc, ts, ty = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full(n, np.nan)
     for i, a in enumerate(annotations):
         ext = a.get(C.EXTENSION_KEY) or {}
-        if C.EXT_CENTER_CAM_M in ext and C.EXT_SIZE_LWH_M in ext and C.EXT_YAW_CAM_RAD in ext:
-            tc[i] = ext[C.EXT_CENTER_CAM_M]
-            ts[i] = ext[C.EXT_SIZE_LWH_M]
-            ty[i] = ext[C.EXT_YAW_CAM_RAD]
+        try:
+            c, z, y = ext[C.EXT_CENTER_CAM_M], ext[C.EXT_SIZE_LWH_M], ext[C.EXT_YAW_CAM_RAD]
+            tc[i], ts[i], ty[i] = np.asarray(c, float).reshape(3), np.asarray(z, float).reshape(3), float(y)
+        except (KeyError, TypeError, ValueError):
+            continue  # no 3D truth for this vehicle: it stays NaN and is skipped
     if not np.isfinite(ty).any():
         return None
     img = np.array([a["image_id"] for a in annotations], dtype=np.int64)

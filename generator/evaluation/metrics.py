@@ -292,6 +292,11 @@ class Evaluator:
             self._pair_iou = np.zeros(0)
 
     @property
+    def n_pairs(self) -> int:
+        """Number of detection-truth pairs whose IoU was computed."""
+        return int(self._pair_iou.shape[0])
+
+    @property
     def truth_ignored(self) -> np.ndarray:
         """``(n_truth,)`` bool: truth that is crowd, flagged ignore, or outside the evaluated images/categories."""
         kept = np.zeros(len(self._truth), dtype=bool)

@@ -15,7 +15,7 @@ from truebox.generator.cli import main as cli_main
 from truebox.generator.evaluation import EvalSplit, evaluate
 from truebox.generator.evaluation.metrics import COCO_STATS
 
-from .helpers import write_split
+from .helpers import constant_model, write_split
 
 ASSET = Path(__file__).resolve().parents[3] / "generator" / "evaluation" / "assets" / "tiny_detector.onnx"
 
@@ -120,17 +120,26 @@ def test_report_files(dataset, tmp_path):
 
 
 def test_cli_writes_report(dataset, tmp_path):
-    if not ASSET.is_file():
-        pytest.skip("no committed model")
-    code = cli_main(["evaluate", str(ASSET), str(dataset), "--out", str(tmp_path / "r"), "--no-progress", "--gallery", "1"])
+    coco, _ = truth_of(dataset)
+    # An NMS-free graph that returns the first image's truth (in 640 x 640 letterboxed input pixels) for every image.
+    first = [a for a in coco["annotations"] if a["image_id"] == coco["images"][0]["id"]]
+    rows = np.zeros((10, 6), np.float32)
+    scale, pad_y = 640 / 160, (640 - 120 * 640 / 160) / 2
+    for k, a in enumerate(first):
+        x, y, w, h = a["bbox"]
+        rows[k] = [x * scale, y * scale + pad_y, (x + w) * scale, (y + h) * scale + pad_y, 0.9 - 0.1 * k, a["category_id"] - 1]
+    model = constant_model(tmp_path / "m.onnx", {"output0": rows}, input_hw=(640, 640))
+    code = cli_main(["evaluate", str(model), str(dataset), "--out", str(tmp_path / "r"), "--no-progress", "--gallery", "1"])
     assert code == 0
     report = json.loads((tmp_path / "r" / "report.json").read_text())
-    assert report["adapter"] == "yolov8" and report["n_images"] == 8
+    assert report["adapter"] == "end2end" and report["n_images"] == 8
     dets = json.loads((tmp_path / "r" / "detections.json").read_text())
-    coco, _ = truth_of(dataset)
-    if dets:
-        ref = pycoco_stats(coco, dets)
-        np.testing.assert_allclose([report["coco"][k] for k in COCO_STATS], ref, atol=1e-12)
+    assert {d["image_id"] for d in dets} == {im["id"] for im in coco["images"]}
+    np.testing.assert_allclose([report["coco"][k] for k in COCO_STATS], pycoco_stats(coco, dets), atol=1e-12)
+    assert 0 < report["coco"]["AP"] < 1  # right on the first image only
+    assert (tmp_path / "r" / "report.md").read_text().startswith("# Detector evaluation")
+    # Bad input: a clear message and a non-zero exit.
+    assert cli_main(["evaluate", str(tmp_path / "none.onnx"), str(dataset), "--out", str(tmp_path / "x"), "--no-progress"]) == 1
 
 
 def test_committed_model_detects_rendered_vehicles(tmp_path):
