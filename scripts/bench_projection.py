@@ -286,7 +286,7 @@ def bench_capture(capture: Path, tracks_path: Path | None, seed: int = 0) -> Non
         tracks = pa.table(cols)
         label = "truth + extraction-like noise"
     got = label_frames(tracks, est, road_t, spec.vehicles.classes)
-    a = calib_err = np.degrees(np.arccos(np.clip((np.trace(est.R.T @ true_cal.R) - 1) / 2, -1, 1)))
+    a = np.degrees(np.arccos(np.clip((np.trace(est.R.T @ true_cal.R) - 1) / 2, -1, 1)))
     e_q, e_c = [], []
     for r, g in zip(ref, got):
         # Associate by ground position (extracted ids differ from the truth's).

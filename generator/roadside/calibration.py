@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from truebox.generator.geometry import apply_homography
-from truebox.generator.roadside.homography import HomographyFit, fit_homography
+from truebox.generator.roadside.homography import HomographyFit, check_correspondences, fit_homography
 from truebox.generator.roadside.lens import LensModel
 from truebox.generator.roadside.pose import CameraAngles, PoseError, camera_angles, focal_from_homography, pose_from_homography, refine_pose
 
@@ -185,8 +185,6 @@ def calibrate_points(
         raise CalibrationError(f"{source}: expected rows [u_plate, v_plate, u_road, v_road], got shape {corr.shape}")
     lens.check_image(image_size)
     plate, raw = corr[:, :2], corr[:, 2:]
-    from truebox.generator.roadside.homography import check_correspondences
-
     check_correspondences(plate, raw, dst_size=image_size, source=source)
     ideal = lens.undistort_pixels(raw)
     h = 0.5

@@ -355,19 +355,26 @@ def label_states(
         area = polygon_area(hull)
         if area <= 0:
             continue
-        inside = clip_by_convex(geom.fov_ideal, hull)
-        a_in = abs(polygon_area(inside))
-        if inside.shape[0] < 3 or a_in <= 1e-9:
-            continue
         if geom.rectified:
-            pts = inside
+            boundary = hull
         else:
             # Straight edges bend under distortion: bound the distorted silhouette from dense samples.
-            pts = lens.distort_pixels(densify(inside, 1.0))
-            tol = 0.5
-            pts = pts[(pts[:, 0] >= -tol) & (pts[:, 0] <= w + tol) & (pts[:, 1] >= -tol) & (pts[:, 1] <= h + tol)]
-            if pts.shape[0] == 0:
+            boundary = lens.distort_pixels(densify(hull, 1.0))
+        if np.all((boundary >= 0) & (boundary <= [w, h])):
+            a_in, pts = area, boundary  # wholly inside: nothing to clip
+        else:
+            inside = clip_by_convex(geom.fov_ideal, hull)
+            a_in = abs(polygon_area(inside))
+            if inside.shape[0] < 3 or a_in <= 1e-9:
                 continue
+            if geom.rectified:
+                pts = inside
+            else:
+                pts = lens.distort_pixels(densify(inside, 1.0))
+                tol = 0.5  # drop the zero-width bridges a non-convex field of view leaves outside it
+                pts = pts[(pts[:, 0] >= -tol) & (pts[:, 0] <= w + tol) & (pts[:, 1] >= -tol) & (pts[:, 1] <= h + tol)]
+                if pts.shape[0] == 0:
+                    continue
         lo = np.clip(pts.min(axis=0), 0, [w, h])
         hi = np.clip(pts.max(axis=0), 0, [w, h])
         if hi[0] - lo[0] <= 0 or hi[1] - lo[1] <= 0:

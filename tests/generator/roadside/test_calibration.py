@@ -103,3 +103,16 @@ def test_spec_without_roadside(tmp_path):
     spec = parse_spec(raw, tmp_path / "c.json", check_files=False)
     with pytest.raises(CalibrationError, match="has no roadside section"):
         calibrate(spec)
+
+
+def test_fisheye_camera():
+    rng = np.random.default_rng(15)
+    d = np.array([0.08, -0.02, 0.004, -0.001])
+    g = ground_points(rng, 13)
+    plate = apply_homography(np.linalg.inv(H_GROUND_FROM_PLATE), g)
+    raw, _ = cv2.fisheye.projectPoints(np.column_stack([g, np.zeros(13)]).reshape(-1, 1, 3), cv2.Rodrigues(R_TRUE)[0], T_TRUE, K, d)
+    corr = np.column_stack([plate, raw[:, 0] + rng.normal(0, 0.5, (13, 2))])
+    calib = calibrate_points(corr, H_GROUND_FROM_PLATE, LensModel(K, d, fisheye=True), SIZE)
+    assert calib.fisheye and calib.inliers.all()
+    assert calib.angles.height_m == pytest.approx(8.0, abs=0.15)
+    assert np.linalg.norm(calib.camera_center_m - [0.0, -25.0, 8.0]) < 0.3

@@ -109,3 +109,22 @@ def test_not_finite():
     dst[3, 0] = np.nan
     with pytest.raises(CorrespondenceError, match=r"rows \[3\] are not finite"):
         fit_homography(src, dst)
+
+
+def test_noise_in_both_views_is_carried_through_h():
+    from truebox.generator.roadside.homography import _covariances
+
+    H = np.diag([3.0, 3.0, 1.0])
+    C = _covariances(H, np.array([[10.0, 20.0], [-5.0, 7.0]]), 0.5, None)
+    np.testing.assert_allclose(C, np.broadcast_to((1 + 0.25 * 9) * np.eye(2), (2, 2, 2)))
+
+
+def test_whitened_fit_on_exact_points_is_exact_and_flags_the_misclick():
+    rng = np.random.default_rng(9)
+    src, dst = _pairs(rng, 13)
+    jac = np.broadcast_to(np.diag([1.2, 0.9]), (13, 2, 2))
+    np.testing.assert_allclose(fit_homography(src, dst, src_noise_ratio=1.0, dst_jacobians=jac).H, H_TRUE, rtol=1e-7, atol=1e-9)
+    bad = dst + rng.normal(0, 0.7, dst.shape)
+    bad[8] += [0.0, 30.0]
+    fit = fit_homography(src, bad, src_noise_ratio=1.0, dst_jacobians=jac)
+    assert fit.outliers.tolist() == [8] and fit.whitened[8] > 10 > np.max(fit.whitened[fit.inliers])
