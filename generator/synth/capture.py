@@ -313,7 +313,7 @@ def render_capture(
 
 def _ground_section(scene: Scene, size: tuple[int, int]) -> dict:
     if scene.plate_image is not None:
-        return {"px_per_m": float(scene.source["px_per_m"]) * float(scene.source.get("scale", 1.0))}
+        return {"px_per_m": float(scene.source["px_per_m"])}
     w, h = size
     uv = np.array([[0.1, 0.1], [0.9, 0.12], [0.88, 0.9], [0.12, 0.88], [0.5, 0.3], [0.3, 0.6], [0.7, 0.55], [0.5, 0.5]]) * [w, h]
     xy = apply_homography(np.linalg.inv(scene.H_plate_from_ground), uv)

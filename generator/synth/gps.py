@@ -66,6 +66,8 @@ def simulate_gps(
 
     gps_t = np.arange(np.ceil(noise.clock_offset_s * noise.rate_hz), np.floor((seconds + noise.clock_offset_s) * noise.rate_hz) + 1) / noise.rate_hz
     drone_t = gps_t - noise.clock_offset_s
+    live = vehicle.exists(drone_t)  # a replayed vehicle logs only while it is tracked
+    gps_t, drone_t = gps_t[live], drone_t[live]
     m = vehicle.trajectory.motion(drone_t)
     p = point_motion(m, offset_m, standstill_speed_mps=0.2)
     n = drone_t.shape[0]

@@ -10,6 +10,7 @@ signed distance to the box edge, so the sub-pixel pose is in the pixels.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -47,15 +48,15 @@ class WorldCanvas:
     offset_px: tuple[int, int]
     H_plate_from_ground: np.ndarray
 
-    @property
+    @cached_property
     def H_canvas_from_plate(self) -> np.ndarray:
         return np.array([[1.0, 0.0, self.offset_px[0]], [0.0, 1.0, self.offset_px[1]], [0.0, 0.0, 1.0]])
 
-    @property
+    @cached_property
     def H_canvas_from_ground(self) -> np.ndarray:
         return self.H_canvas_from_plate @ self.H_plate_from_ground
 
-    @property
+    @cached_property
     def H_ground_from_canvas(self) -> np.ndarray:
         return np.linalg.inv(self.H_canvas_from_ground)
 
@@ -109,11 +110,16 @@ class CloudShadow:
         return cv2.resize(low, size, interpolation=cv2.INTER_LINEAR)
 
 
-def _body_coords(canvas: WorldCanvas, rect: tuple[int, int, int, int], xy_m: np.ndarray, yaw: float):
-    """Body coordinates (a ahead, b left, metres) of the pixel centres in ``rect``, and metres per px there."""
+def _ground_of(canvas: WorldCanvas, rect: tuple[int, int, int, int]) -> np.ndarray:
+    """``(h, w, 2)`` ground coordinates (m) of the pixel centres in ``rect``."""
     x0, y0, x1, y1 = rect
     u, v = np.meshgrid(np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64))
-    g = apply_homography(canvas.H_ground_from_canvas, np.stack([u, v], axis=-1))
+    return apply_homography(canvas.H_ground_from_canvas, np.stack([u, v], axis=-1))
+
+
+def _body_coords(canvas: WorldCanvas, rect: tuple[int, int, int, int], xy_m: np.ndarray, yaw: float):
+    """Body coordinates (a ahead, b left, metres) of the pixel centres in ``rect``."""
+    g = _ground_of(canvas, rect)
     dx, dy = g[..., 0] - xy_m[0], g[..., 1] - xy_m[1]
     c, s = np.cos(yaw), np.sin(yaw)
     return c * dx + s * dy, -s * dx + c * dy
@@ -207,21 +213,27 @@ class DroneRenderer:
                 continue
             items.append((p, sr, br))
             rects += [r for r in (sr, br) if r is not None]
+        walkers = []
         for xy, r_m in extra:
-            pr = _rect_of(apply_homography(self.canvas.H_canvas_from_ground, np.array([xy - 1.2 * r_m, xy + 1.2 * r_m, xy + self.sun * 1.7 + r_m])), self.canvas.size)
+            pr = self.walker_rect(xy, r_m)
             if pr is not None:
+                walkers.append((xy, r_m, pr))
                 rects.append(pr)
         if not rects:
             return canvas
         for (x0, y0, x1, y1) in merge_rects(rects):
             region = self.layers.ground[y0:y1, x0:x1].astype(np.float32)
-            self._draw_in(region, (x0, y0, x1, y1), items, extra)
+            self._draw_in(region, (x0, y0, x1, y1), items, walkers)
             a = self.layers.tree_alpha[y0:y1, x0:x1, None]
             region = region * (1.0 - a) + self.layers.tree_bgr[y0:y1, x0:x1].astype(np.float32) * a
             canvas[y0:y1, x0:x1] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
         return canvas
 
-    def _draw_in(self, region: np.ndarray, rect, items, extra) -> None:
+    def walker_rect(self, xy: np.ndarray, r_m: float) -> tuple[int, int, int, int] | None:
+        pts = np.array([xy - 1.2 * r_m, xy + 1.2 * r_m, xy + self.sun * 1.7 + r_m, xy + self.sun * 1.7 - r_m])
+        return _rect_of(apply_homography(self.canvas.H_canvas_from_ground, pts), self.canvas.size)
+
+    def _draw_in(self, region: np.ndarray, rect, items, walkers) -> None:
         """Draw shadows then bodies of everything touching ``rect`` into ``region`` (float32, rect-sized)."""
         X0, Y0, X1, Y1 = rect
 
@@ -236,25 +248,24 @@ class DroneRenderer:
             r = clip(sr)
             if r is not None:
                 self.draw_shadow(view.at(r), r, p)
-        for xy, r_m in extra:
-            self._draw_walker(view, clip, xy, r_m)
+        for xy, r_m, wr in walkers:
+            r = clip(wr)
+            if r is not None:
+                self._draw_walker(view.at(r), r, xy, r_m)
         for p, _, br in items:
             r = clip(br)
             if r is not None:
                 self.draw_body(view.at(r), r, p)
 
-    def _draw_walker(self, view, clip, xy, r_m) -> None:
-        pts = np.array([xy - 1.2 * r_m, xy + 1.2 * r_m, xy + self.sun * 1.7 + r_m, xy + self.sun * 1.7 - r_m])
-        r = clip(_rect_of(apply_homography(self.canvas.H_canvas_from_ground, pts), self.canvas.size))
-        if r is None:
-            return
-        sub = view.at(r)
-        x0, y0, x1, y1 = r
-        for centre, rad, mode in ((xy + self.sun * 1.0, r_m * 0.8, "shadow"), (xy, r_m, "body"), (xy, r_m * 0.45, "head")):
-            a, b = _body_coords(self.canvas, r, centre, 0.0)
-            al = edge_alpha((rad - np.hypot(a, b)) / self.m_per_px)[..., None]
+    def _draw_walker(self, sub: np.ndarray, r, xy: np.ndarray, r_m: float) -> None:
+        """A pedestrian seen from above: a soft shadow, shoulders, a dark head (float32 ``sub`` of ``r``)."""
+        g = _ground_of(self.canvas, r)
+        inv = 1.0 / self.m_per_px
+        shadow = tuple((xy + self.sun * f, r_m * 0.55, "shadow") for f in (0.4, 0.8, 1.2, 1.6))
+        for centre, rad, mode in shadow + ((xy, r_m, "body"), (xy, r_m * 0.45, "head")):
+            al = edge_alpha((rad - np.hypot(g[..., 0] - centre[0], g[..., 1] - centre[1])) * inv)[..., None]
             if mode == "shadow":
-                sub *= 1.0 - 0.45 * al
+                sub *= 1.0 - 0.2 * al
             elif mode == "body":
                 sub[...] = sub * (1 - al) + np.float32(150) * al
             else:
@@ -315,15 +326,15 @@ class RoadsideRenderer:
         rays = np.stack([(u - self.K_pad[0, 2]) / self.K_pad[0, 0], (v - self.K_pad[1, 2]) / self.K_pad[1, 1], np.ones_like(u)], -1)
         down = (rays @ camera.R)[..., 2] < -1e-3
         dist = np.hypot(g[..., 0] - camera.centre_m[0], g[..., 1] - camera.centre_m[1])
-        cpx = apply_homography(canvas.H_canvas_from_ground, g)
-        inside = (cpx[..., 0] >= 0) & (cpx[..., 1] >= 0) & (cpx[..., 0] < canvas.size[0] - 1) & (cpx[..., 1] < canvas.size[1] - 1)
-        self.ground_mask = (down & inside & (dist < 400)).astype(np.float32)
-        self.ground_mask = cv2.GaussianBlur(self.ground_mask, (0, 0), 1.0)
+        # beyond the canvas the ground continues as its mirror image, fading into haze with distance
+        fog = np.where(down, 1.0 - np.exp(-np.clip(dist, 0, 1e4) / 90.0), 1.0).astype(np.float32)
+        self.ground_mask = cv2.GaussianBlur(1.0 - fog, (0, 0), 0.7)
         sky = np.empty((eh, ew, 3), np.float32)
-        elev = np.clip((rays @ camera.R)[..., 2] / np.linalg.norm(rays, axis=-1), -1, 1)
+        elev = np.clip((rays @ camera.R)[..., 2] / np.linalg.norm(rays, axis=-1), 0, 1)
         sky[...] = np.array([235, 215, 200], np.float32) * (1 - elev[..., None]) + np.array([200, 150, 110], np.float32) * elev[..., None]
-        haze = np.array([120, 135, 130], np.float32)
-        self.sky_term = (np.where(down[..., None], haze, sky) * (1.0 - self.ground_mask[..., None])).astype(np.float32)
+        haze = np.array([200, 195, 190], np.float32)
+        far = np.where(down[..., None], haze, sky)
+        self.sky_term = (far * (1.0 - self.ground_mask[..., None])).astype(np.float32)
 
     def _faces(self, p: Pose):
         base = box_corners(p.xy_m[None], p.yaw_rad, p.length_m, p.width_m)[0]
@@ -340,7 +351,7 @@ class RoadsideRenderer:
                 patch = ground[y0:y1, x0:x1].astype(np.float32)
                 self.drone.draw_shadow(patch, r, p)
                 ground[y0:y1, x0:x1] = np.clip(patch + 0.5, 0, 255).astype(np.uint8)
-        img = cv2.warpPerspective(ground, self.H_ext_from_canvas, self.ext_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        img = cv2.warpPerspective(ground, self.H_ext_from_canvas, self.ext_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT101)
         img = img.astype(np.float32)
         if self.cloud is not None:
             img *= (self.cloud.factor(t, self.H_ext_from_canvas, self.ext_size) * self.ground_mask)[..., None]
