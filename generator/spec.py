@@ -138,7 +138,7 @@ class KinematicsSpec:
     rts_position_noise_m: float | None = None
     rts_yaw_noise_rad: float | None = None
     rts_jerk_psd: float = 1.0  # (m/s^3)^2/Hz on d(a_lon)/dt
-    rts_lat_accel_psd: float = 0.002  # (m/s^2)^2/Hz on d(v_lat)/dt
+    rts_lat_accel_psd: float = 2e-4  # (m/s^2)^2/Hz on d(v_lat)/dt beyond the bicycle model
     rts_curvature_psd: float = 2e-5  # (1/m)^2 per metre travelled, curvature random walk
 
 

@@ -35,6 +35,7 @@ Smoothers (``KinematicsSpec.smoother``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -285,10 +286,23 @@ class SavgolSmoother:
 
 # -- Rauch-Tung-Striebel on a planar rigid-body model ------------------------------------
 
-# State: x, y (C, ground), psi (yaw), u, w (velocity of C along / across the body
-# axis), kappa (path curvature of the body: yaw rate = u * kappa), a (du/dt).
-_NX = 7
-_X, _Y, _PSI, _U, _W, _K, _A = range(_NX)
+# State: x, y (C, ground), psi (yaw), u (velocity of C along the body axis),
+# e (lateral velocity of C beyond the bicycle model), kappa (curvature: yaw rate
+# = u * kappa), a (du/dt), l (distance from the no-slip point to C along the
+# axis, so the lateral velocity of C is w = u * kappa * l + e).
+_NX = 8
+_X, _Y, _PSI, _U, _W, _K, _A, _L = range(_NX)
+_EYE = np.eye(_NX)
+
+
+def _inv_sym3(S: np.ndarray) -> tuple[np.ndarray, float]:
+    """Inverse and log-determinant of a symmetric positive 3x3 matrix (closed form, no LAPACK call)."""
+    (a, b, c), (_, d, e), (_, _, f) = S.tolist()
+    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
+    det = a * A + b * B + c * C
+    D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
+    inv = np.array([[A, B, C], [B, D, E], [C, E, F]]) / det
+    return inv, math.log(det)
 
 
 def estimate_noise_std(time_s: np.ndarray, values: np.ndarray) -> float:
@@ -337,9 +351,9 @@ class RtsSmoother:
     estimated per track from the data (`estimate_noise_std`) when not given,
     with a floor of 1 mm and 0.1 mrad.
 
-    With ``adapt`` the process noise is scaled per track by the factor in
-    ``scales`` that maximises the likelihood of the measurements (forward
-    passes only), so one setting serves a creeping car and a sharp turn.
+    With ``adapt`` the curvature noise is scaled per track by the factor in
+    ``scales`` with the least leave-one-out error of the smoothed yaw
+    (`_choose_scale`), so one setting serves a creeping car and a sharp turn.
 
     Args:
         causal: forward filter only (online estimate at each time).
@@ -350,12 +364,13 @@ class RtsSmoother:
         position_noise_m: float | None = None,
         yaw_noise_rad: float | None = None,
         jerk_psd: float = 1.0,
-        lat_accel_psd: float = 0.002,
+        lat_accel_psd: float = 2e-4,
         curvature_psd: float = 2e-5,
         yaw_psd: float = 1e-6,
+        axle_psd: float = 1e-4,
         causal: bool = False,
         adapt: bool = True,
-        scales: tuple[float, ...] = (0.3, 3.0, 30.0),
+        scales: tuple[float, ...] = (0.3, 1.0, 3.0, 10.0, 30.0),
     ):
         self.position_noise_m = position_noise_m
         self.yaw_noise_rad = yaw_noise_rad
@@ -363,6 +378,7 @@ class RtsSmoother:
         self.lat_accel_psd = lat_accel_psd
         self.curvature_psd = curvature_psd
         self.yaw_psd = yaw_psd
+        self.axle_psd = axle_psd
         self.causal = causal
         self.adapt = adapt
         self.scales = tuple(scales)
@@ -371,21 +387,24 @@ class RtsSmoother:
     @staticmethod
     def _predict(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Midpoint propagation of the state over ``dt``; returns the new state and its Jacobian."""
-        psi, u, w, k, a = s[_PSI], s[_U], s[_W], s[_K], s[_A]
+        x, y, psi, u, e, k, a, ell = s.tolist()
         um = u + 0.5 * a * dt
+        wm = um * k * ell + e
         pm = psi + 0.5 * dt * um * k
-        c, sn = np.cos(pm), np.sin(pm)
-        out = s.copy()
-        out[_X] += dt * (um * c - w * sn)
-        out[_Y] += dt * (um * sn + w * c)
-        out[_PSI] += dt * um * k
-        out[_U] += a * dt
-        F = np.eye(_NX)
-        ax = dt * (-um * sn - w * c)  # d x' / d pm
-        ay = dt * (um * c - w * sn)
+        c, sn = math.cos(pm), math.sin(pm)
+        out = np.array([x + dt * (um * c - wm * sn), y + dt * (um * sn + wm * c), psi + dt * um * k, u + a * dt, e, k, a, ell])
+        F = _EYE.copy()
+        ax = dt * (-um * sn - wm * c)  # d x' / d pm
+        ay = dt * (um * c - wm * sn)
         hk, hk2, hu = 0.5 * dt * k, 0.25 * dt * dt * k, 0.5 * dt * um  # d pm / d (u, a, kappa)
-        F[_X, _PSI], F[_X, _U], F[_X, _W], F[_X, _K], F[_X, _A] = ax, dt * c + ax * hk, -dt * sn, ax * hu, 0.5 * dt * dt * c + ax * hk2
-        F[_Y, _PSI], F[_Y, _U], F[_Y, _W], F[_Y, _K], F[_Y, _A] = ay, dt * sn + ay * hk, dt * c, ay * hu, 0.5 * dt * dt * sn + ay * hk2
+        bx, by = -dt * sn, dt * c  # d (x', y') / d wm
+        kl, ul, uk = k * ell, um * ell, um * k  # d wm / d (um, kappa, l)
+        F[_X, _PSI], F[_Y, _PSI] = ax, ay
+        F[_X, _U], F[_Y, _U] = dt * c + ax * hk + bx * kl, dt * sn + ay * hk + by * kl
+        F[_X, _A], F[_Y, _A] = 0.5 * dt * dt * c + ax * hk2 + bx * kl * 0.5 * dt, 0.5 * dt * dt * sn + ay * hk2 + by * kl * 0.5 * dt
+        F[_X, _K], F[_Y, _K] = ax * hu + bx * ul, ay * hu + by * ul
+        F[_X, _L], F[_Y, _L] = bx * uk, by * uk
+        F[_X, _W], F[_Y, _W] = bx, by
         F[_PSI, _U], F[_PSI, _K], F[_PSI, _A] = dt * k, dt * um, 0.5 * dt * dt * k
         F[_U, _A] = dt
         return out, F
@@ -421,6 +440,7 @@ class RtsSmoother:
         Q[:, _PSI, _PSI] = qk * u * u * d3 / 3.0 + self.yaw_psd * dt
         Q[:, _PSI, _K] = Q[:, _K, _PSI] = qk * u * d2 / 2.0
         Q[:, _K, _K] = qk * dt
+        Q[:, _L, _L] = self.axle_psd * dt
         return Q
 
     def _forward(self, t, z, R, Q, s, P, store: bool):
@@ -428,7 +448,6 @@ class RtsSmoother:
         n = t.size
         hist = (np.empty((n, _NX)), np.empty((n, _NX, _NX)), np.empty((n, _NX)), np.empty((n, _NX, _NX)), np.empty((n, _NX, _NX))) if store else None
         loglik = 0.0
-        inv, slogdet = np.linalg.inv, np.linalg.slogdet
         for k in range(n):
             if k > 0:
                 s, F = self._predict(s, t[k] - t[k - 1])
@@ -437,10 +456,9 @@ class RtsSmoother:
                     hist[4][k] = F
             if store:
                 hist[2][k], hist[3][k] = s, P
-            S = P[:3, :3] + R
-            Si = inv(S)
+            Si, logdet = _inv_sym3(P[:3, :3] + R)
             r = z[k] - s[:3]
-            loglik -= 0.5 * (r @ Si @ r + slogdet(S)[1])
+            loglik -= 0.5 * (r @ Si @ r + logdet)
             K = P[:, :3] @ Si  # P H^T S^-1 with H selecting (x, y, psi)
             s = s + K @ r
             P = P - K @ P[:3, :]
@@ -464,11 +482,50 @@ class RtsSmoother:
             om = (z[1, 2] - z[0, 2]) / (t[1] - t[0])
         c, sn = np.cos(s[_PSI]), np.sin(s[_PSI])
         s[_U] = vx * c + vy * sn
-        s[_W] = -vx * sn + vy * c
+        s[_W] = 0.0
         s[_K] = om / s[_U] if abs(s[_U]) > 1.0 else 0.0
         s[_K] = float(np.clip(s[_K], -0.3, 0.3))
-        P = np.diag([r_pos**2 * 4, r_pos**2 * 4, r_yaw**2 * 4, 4.0, 1.0, 0.01, 4.0])
+        P = np.diag([r_pos**2 * 4, r_pos**2 * 4, r_yaw**2 * 4, 4.0, 0.25, 0.01, 4.0, 4.0])
         return s, P
+
+    @staticmethod
+    def _backward(xf, Pf, xp, Pp, Fs, with_cov: bool = False):
+        """RTS pass: smoothed states ``(n, 7)`` and, with ``with_cov``, the yaw variances ``(n,)``."""
+        n = xf.shape[0]
+        xs = xf.copy()
+        var_psi = np.empty(n) if with_cov else None
+        Ps = Pf[-1]
+        if with_cov:
+            var_psi[-1] = Ps[_PSI, _PSI]
+        for k in range(n - 2, -1, -1):
+            G = Pf[k] @ Fs[k + 1].T @ np.linalg.inv(Pp[k + 1])
+            xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
+            if with_cov:
+                Ps = Pf[k] + G @ (Ps - Pp[k + 1]) @ G.T
+                var_psi[k] = Ps[_PSI, _PSI]
+        return xs, var_psi
+
+    def _choose_scale(self, t, z, R, s0, P0) -> float:
+        """Process-noise scale with the least leave-one-out error of the smoothed yaw.
+
+        For a linear smoother the leave-one-out residual of a sample is its
+        smoothed residual over ``1 - leverage``, the leverage of the yaw being
+        its smoothed variance over the measurement variance. Scored causally
+        (forward filter) the likelihood would prefer a filter that reacts
+        fast; the smoothed yaw is what the yaw rate comes from. Scored on a
+        grid of about 20 Hz to keep it cheap.
+        """
+        step = max(1, int(round(0.05 / float(np.median(np.diff(t))))))
+        td, zd = t[::step], z[::step]
+        best, best_score = 1.0, np.inf
+        for m in self.scales:
+            _, (xf, Pf, xp, Pp, Fs) = self._forward(td, zd, R, self._process_noise(td, zd, m), s0, P0, True)
+            xs, var = self._backward(xf, Pf, xp, Pp, Fs, with_cov=True)
+            lev = np.clip(var / R[2, 2], 0.0, 0.99)
+            score = float(np.mean(((zd[:, 2] - xs[:, _PSI]) / (1.0 - lev)) ** 2))
+            if score < best_score:
+                best, best_score = m, score
+        return best
 
     def smooth(self, time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray) -> SmoothedPose:
         """Smooth one track. Inputs ``(n,)``; ``yaw_rad`` unwrapped. Returns a `SmoothedPose`."""
@@ -490,18 +547,12 @@ class RtsSmoother:
         s0, P0 = self._initial(t, z, r_pos, r_yaw)
         scale = 1.0
         if self.adapt and n >= 20:
-            # Maximum likelihood over a few process-noise scales: gentle
-            # drivers get a smooth estimate, sharp manoeuvres are not lagged.
-            scores = {m: self._forward(t, z, R, self._process_noise(t, z, m), s0, P0, False)[0] for m in self.scales}
-            scale = max(scores, key=scores.get)
-        _, (xf, Pf, xp, Pp, Fs) = self._forward(t, z, R, self._process_noise(t, z, scale), s0, P0, True)
+            scale = self._choose_scale(t, z, R, s0, P0)
         self.last_scale = scale
-        xs = xf.copy()
-        if not self.causal:
-            for k in range(n - 2, -1, -1):
-                G = Pf[k] @ Fs[k + 1].T @ np.linalg.inv(Pp[k + 1])
-                xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
-        psi, u, w, kap, a = xs[:, _PSI], xs[:, _U], xs[:, _W], xs[:, _K], xs[:, _A]
+        _, (xf, Pf, xp, Pp, Fs) = self._forward(t, z, R, self._process_noise(t, z, scale), s0, P0, True)
+        xs = xf if self.causal else self._backward(xf, Pf, xp, Pp, Fs)[0]
+        psi, u, kap, a = xs[:, _PSI], xs[:, _U], xs[:, _K], xs[:, _A]
+        w = u * kap * xs[:, _L] + xs[:, _W]
         om = u * kap
         c, sn = np.cos(psi), np.sin(psi)
         wdot = _derivative(t, w, self.causal)
