@@ -200,7 +200,7 @@ def bench_gps(args, rng: np.random.Generator) -> bool:
     from truebox.generator.synth.gps import GpsNoise, simulate_gps
 
     print("\n== GPS comparison on synthetic logs (drone side: truth pose + the same noise, rts smoother) ==")
-    print(f"{'log':34s} {'seed':>4s} {'offset true':>11s} {'est':>8s} {'err (samples)':>13s} {'drift rms':>9s} {'drift err':>9s} {'noise true':>10s} {'est':>7s} {'noise err':>9s}")
+    print(f"{'log':34s} {'seed':>4s} {'offset true':>11s} {'est':>8s} {'err (samples)':>13s} {'drift rms':>9s} {'drift err':>9s} {'(m)':>6s} {'noise true':>10s} {'est':>7s} {'noise err':>9s}")
     ok = True
     spec = KinematicsSpec(smoother="rts")
     for kind in ("synth RTK-like (0.03 m, walk drift)", "paper-like (0.3 m, slow 2-4 m drift)"):
@@ -231,7 +231,8 @@ def bench_gps(args, rng: np.random.Generator) -> bool:
             idx = np.searchsorted(gps_t, c.time_s - c.offset_s - 1e-6)
             d_true = drift_true[idx]
             drift_rms = float(np.sqrt(np.mean(np.sum(d_true**2, axis=1))))
-            drift_err = float(np.sqrt(np.mean(np.sum((c.drift_m - d_true) ** 2, axis=1)))) / drift_rms
+            drift_abs = float(np.sqrt(np.mean(np.sum((c.drift_m - d_true) ** 2, axis=1))))
+            drift_err = drift_abs / drift_rms
             noise_true = (0.03 if xy_meas is None else float(np.std(xy_meas[idx])))
             noise_est = c.summary()["noise_std_m"]
             noise_err = abs(noise_est - noise_true) / noise_true
@@ -239,7 +240,7 @@ def bench_gps(args, rng: np.random.Generator) -> bool:
             off_err = abs(c.offset_s - true_offset) / step
             good = off_err <= 1.0 and drift_err <= 0.1 and noise_err <= 0.1
             ok &= good
-            print(f"{kind:34s} {seed:4d} {true_offset:+11.3f} {c.offset_s:+8.3f} {off_err:13.3f} {drift_rms:9.3f} {drift_err:9.1%} "
+            print(f"{kind:34s} {seed:4d} {true_offset:+11.3f} {c.offset_s:+8.3f} {off_err:13.3f} {drift_rms:9.3f} {drift_err:9.1%} {drift_abs:6.3f} "
                   f"{noise_true:10.3f} {noise_est:7.3f} {noise_err:9.1%}  {'ok' if good else 'MISSED'}")  # fmt: skip
     return ok
 

@@ -332,31 +332,36 @@ def estimate_noise_std(time_s: np.ndarray, values: np.ndarray) -> float:
 class RtsSmoother:
     """EKF forward + Rauch-Tung-Striebel backward on a planar rigid-body model.
 
-    The state is ``[x, y, psi, u, w, kappa, a]``: the position of C, the yaw,
-    the velocity of C in body axes (``u`` along, ``w`` across), the curvature
-    of the body's motion and ``du/dt``. The yaw rate is ``u * kappa`` and the
-    path follows from the yaw and the body velocity,
-    ``d(x, y)/dt = R(psi) (u, w)``: position and yaw are estimated jointly, the
-    yaw rate agrees with the curvature of the path, and a vehicle that does not
-    move does not turn (a road vehicle cannot yaw on the spot). ``w`` carries
-    the slip of C (``omega * d_CR`` for a bicycle model) and may change slowly,
-    so no reference point is forced to have zero slip.
+    The state is ``[x, y, psi, u, e, kappa, a, l]``: the position of C, the
+    yaw, the velocity of C along the body axis, a lateral velocity beyond the
+    bicycle model, the curvature of the motion, ``du/dt``, and the distance
+    ``l`` from the body's no-slip point (a bicycle model's rear axle) to C.
+    The yaw rate is ``u * kappa`` and the lateral velocity of C is
+    ``w = u * kappa * l + e``; the path follows from the yaw and the body
+    velocity, ``d(x, y)/dt = R(psi) (u, w)``. So position and yaw are
+    estimated jointly, the yaw rate agrees with the curvature of the path, a
+    vehicle that does not move does not turn (a road vehicle cannot yaw on the
+    spot), and the no-slip point is found from the data, not assumed to be a
+    given reference point; ``e`` leaves room for slip the model does not have.
 
-    Process noise, continuous white noise: ``da/dt`` (``jerk_psd``, (m/s^3)^2/Hz);
-    ``dw/dt`` (``lat_accel_psd``, (m/s^2)^2/Hz); curvature as a random walk in
-    travelled distance (``curvature_psd``, (1/m)^2 per metre); a small direct
-    yaw noise (``yaw_psd``, rad^2/s) absorbs what the model leaves out. The
-    ``w`` and curvature noises scale with ``|u| + 0.2 m/s``, so both freeze at
-    standstill. Measurement noise (``position_noise_m``, ``yaw_noise_rad``) is
-    estimated per track from the data (`estimate_noise_std`) when not given,
-    with a floor of 1 mm and 0.1 mrad.
+    Process noise, continuous white noise: ``da/dt`` (``jerk_psd``,
+    (m/s^3)^2/Hz); ``de/dt`` (``lat_accel_psd``, (m/s^2)^2/Hz); curvature as a
+    random walk in travelled distance (``curvature_psd``, (1/m)^2 per metre);
+    ``l`` (``axle_psd``, m^2/s); a small direct yaw noise (``yaw_psd``,
+    rad^2/s) for what the model leaves out. The ``e`` and curvature noises
+    scale with ``|u| + 0.2 m/s``, so both freeze at standstill. Measurement
+    noise (``position_noise_m``, ``yaw_noise_rad``) is estimated per track from
+    the data (`estimate_noise_std`) when not given, with a floor of 1 mm and
+    0.1 mrad.
 
-    With ``adapt`` the curvature noise is scaled per track by the factor in
-    ``scales`` with the least leave-one-out error of the smoothed yaw
-    (`_choose_scale`), so one setting serves a creeping car and a sharp turn.
+    With ``adapt`` the curvature and lateral noises are scaled per track by
+    the factor in ``scales`` with the least leave-one-out error of the
+    smoothed yaw (`_choose_scale`), so one setting serves a creeping car and a
+    sharp turn.
 
     Args:
-        causal: forward filter only (online estimate at each time).
+        causal: forward filter only (online estimate at each time): the noise
+            is then estimated on the first 2 s and the scale is not adapted.
     """
 
     def __init__(
@@ -415,7 +420,7 @@ class RtsSmoother:
         It is evaluated on a rough pre-fit of the pose (a 0.5 s local quadratic)
         rather than on the filter state, so it is computed once, vectorised.
         """
-        pre = SavgolSmoother(half_width_s=0.25, polyorder=2).fit(t, z)
+        pre = SavgolSmoother(half_width_s=0.25, polyorder=2, causal=self.causal).fit(t, z)
         psi = pre[0, :, 2]
         c, sn = np.cos(psi), np.sin(psi)
         u = np.abs(pre[1, :, 0] * c + pre[1, :, 1] * sn)
@@ -469,7 +474,7 @@ class RtsSmoother:
 
     def _initial(self, t: np.ndarray, z: np.ndarray, r_pos: float, r_yaw: float) -> tuple[np.ndarray, np.ndarray]:
         k = int(np.searchsorted(t, t[0] + 0.5, side="right"))
-        k = max(min(k, t.size), 2)
+        k = max(min(k, t.size), 2) if not self.causal else min(t.size, 3)
         tt = t[:k] - t[0]
         s = np.zeros(_NX)
         if k >= 3:
@@ -534,19 +539,21 @@ class RtsSmoother:
         if n < 2:
             return SmoothedPose.nan(t)
         z = np.stack([x, y, yaw], axis=1)
+        # Causal: noise from the first 2 s only, and no look-ahead choice of the noise scale.
+        head = slice(None) if not self.causal else slice(0, int(np.searchsorted(t, t[0] + 2.0, side="right")))
         r_pos = self.position_noise_m
         if r_pos is None:
-            r_pos = np.nanmean([estimate_noise_std(t, x), estimate_noise_std(t, y)])
+            r_pos = np.nanmean([estimate_noise_std(t[head], x[head]), estimate_noise_std(t[head], y[head])])
             r_pos = 0.02 if not np.isfinite(r_pos) else r_pos
         r_yaw = self.yaw_noise_rad
         if r_yaw is None:
-            r_yaw = estimate_noise_std(t, yaw)
+            r_yaw = estimate_noise_std(t[head], yaw[head])
             r_yaw = 0.003 if not np.isfinite(r_yaw) else r_yaw
         r_pos, r_yaw = max(r_pos, 1e-3), max(r_yaw, 1e-4)
         R = np.diag([r_pos**2, r_pos**2, r_yaw**2])
         s0, P0 = self._initial(t, z, r_pos, r_yaw)
         scale = 1.0
-        if self.adapt and n >= 20:
+        if self.adapt and n >= 20 and not self.causal:
             scale = self._choose_scale(t, z, R, s0, P0)
         self.last_scale = scale
         _, (xf, Pf, xp, Pp, Fs) = self._forward(t, z, R, self._process_noise(t, z, scale), s0, P0, True)

@@ -221,3 +221,44 @@ def test_spec_accepts_rts_noise_keys(tmp_path) -> None:
     assert spec.kinematics.rts_curvature_psd == 0.01 and spec.kinematics.rts_position_noise_m is None
     with pytest.raises(SpecError, match="rts_jerk_psd"):
         parse_spec({**base, "kinematics": {"rts_jerk_psd": -1}}, tmp_path / "s.json", check_files=False)
+
+
+@pytest.mark.parametrize("smoother", ["causal_moving_average", "savgol", "rts"])
+def test_causal_smoothers_ignore_the_future(smoother: str) -> None:
+    rng = np.random.default_rng(7)
+    t = np.arange(240) / 30.0
+    x, y, psi = circle(t, 5.0, 0.2, -1.2)
+    x = x + rng.normal(0, 0.02, t.size)
+    spec = KinematicsSpec(smoother=smoother, causal=True, window_s=0.5)
+    a = compute_kinematics(t, x, y, psi, reference_points={}, spec=spec)
+    x2 = x.copy()
+    x2[150:] += 3.0  # change only the future of sample 149
+    b = compute_kinematics(t, x2, y, psi, reference_points={}, spec=spec)
+    np.testing.assert_allclose(a[T.SPEED_MPS][:150], b[T.SPEED_MPS][:150], rtol=0, atol=1e-9)
+    assert not np.allclose(a[T.SPEED_MPS][150:], b[T.SPEED_MPS][150:])
+
+
+def test_rts_standstill_has_no_yaw_rate_and_finds_the_no_slip_point() -> None:
+    from truebox.generator.kinematics import MovingAverageSmoother, RtsSmoother
+
+    rng = np.random.default_rng(8)
+    t = np.arange(0, 10, 1 / 30)
+    n = t.size
+    pose = (2.0 + rng.normal(0, 0.03, n), rng.normal(0, 0.03, n), 0.5 + rng.normal(0, 0.004, n))
+    sm = RtsSmoother().smooth(t, *pose)
+    ma = MovingAverageSmoother(window=21).smooth(t, *pose)
+    # A vehicle that does not move does not turn: far below the paper's average.
+    assert np.std(sm.yaw_rate_radps) < 0.004 and np.std(sm.yaw_rate_radps) < 0.2 * np.std(ma.yaw_rate_radps)
+    x, y, psi = circle(t, 6.0, 0.3, -2.0)
+    k = compute_kinematics(t, x + rng.normal(0, 0.02, n), y + rng.normal(0, 0.02, n), psi + rng.normal(0, 0.003, n),
+                           reference_points={"R": -2.0}, spec=KinematicsSpec(smoother="rts"))  # fmt: skip
+    np.testing.assert_allclose(inner(k[T.V_LAT_MPS], t, 1.5), 0.3 * 2.0, atol=0.03)  # w_C = omega * l, l = 2 m
+
+
+def test_noise_estimate_from_third_differences() -> None:
+    from truebox.generator.kinematics import estimate_noise_std
+
+    rng = np.random.default_rng(9)
+    t = np.arange(0, 20, 1 / 30)
+    signal = 3.0 * np.sin(0.4 * t) + 0.5 * t
+    assert estimate_noise_std(t, signal + rng.normal(0, 0.03, t.size)) == pytest.approx(0.03, rel=0.1)
