@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from truebox.generator.emit import projection as P
 from truebox.generator.emit.atomic import write_json_atomic
@@ -34,48 +35,73 @@ def _nums(a) -> list:
     return [_num(v) for v in np.asarray(a, dtype=np.float64).ravel().tolist()]
 
 
-def _pairs(a) -> list:
-    return [[_num(x), _num(y)] for x, y in np.asarray(a, dtype=np.float64).reshape(-1, 2).tolist()]
+def _rounded(a: np.ndarray) -> list:
+    """Nested lists of ``a`` rounded to DECIMALS, NaN / inf as None (JSON has no NaN)."""
+    r = np.round(np.asarray(a, dtype=np.float64), DECIMALS)
+    if np.isfinite(r).all():
+        return r.tolist()
+    return np.where(np.isfinite(r), r, None).tolist()
 
 
-def keypoints_for(obj: dict, camera: dict, width: int, height: int) -> list[int | float]:
-    """COCO keypoints ``[x, y, v] * 8`` of one object (a frames-table ``objects`` entry).
+def keypoints_array(cuboid_px: np.ndarray, corners_cam: np.ndarray | None, width: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """COCO keypoints of m objects: ``(m, 8, 3)`` float64 ``[x, y, v]`` per cuboid corner.
 
     v = 2 when the corner is in the image and on a face that looks at the camera,
     1 when in the image but on the far side of the vehicle, 0 (with x = y = 0)
     when outside the image or behind the camera. Occlusion by other objects is
     not resolved per corner (see ``visible_fraction``).
+
+    Args:
+        cuboid_px: ``(m, 8, 2)`` projected corners, pixels.
+        corners_cam: ``(m, 8, 3)`` the same corners in the camera frame, metres, or None
+            (unknown 3D box: every corner in the image counts as visible).
+        width, height: ``(m,)`` image size of each object's frame, pixels.
     """
-    px = np.asarray(obj[F.OBJ_CUBOID_PX], dtype=np.float64).reshape(8, 2)
-    inside = np.isfinite(px).all(axis=1) & (px[:, 0] >= 0) & (px[:, 0] <= width) & (px[:, 1] >= 0) & (px[:, 1] <= height)
-    seen = np.ones(8, dtype=bool)
-    pose = [obj.get(k) for k in (F.OBJ_X_M, F.OBJ_Y_M, F.OBJ_YAW_RAD)]
-    size = obj.get(F.OBJ_SIZE_LWH_M)
-    if all(v is not None and math.isfinite(v) for v in pose) and size is not None and np.isfinite(size).all():
-        ground = P.cuboid_corners_ground(np.array([pose[0]]), np.array([pose[1]]), np.array([pose[2]]), np.asarray([size]))
-        cam = P.to_camera(ground, np.asarray(camera[F.CAMERA_R]).reshape(3, 3), np.asarray(camera[F.CAMERA_T]))[0]
-        inside &= cam[:, 2] > 0
-        seen = P.corner_visibility(cam[None])[0]
-    out: list[int | float] = []
-    for k in range(8):
-        if not inside[k]:
-            out += [0, 0, C.VISIBILITY_NOT_LABELLED]
-        else:
-            out += [_num(px[k, 0]), _num(px[k, 1]), C.VISIBILITY_VISIBLE if seen[k] else C.VISIBILITY_HIDDEN]
+    px = np.asarray(cuboid_px, dtype=np.float64).reshape(-1, 8, 2)
+    w = np.asarray(width, dtype=np.float64).reshape(-1, 1)
+    h = np.asarray(height, dtype=np.float64).reshape(-1, 1)
+    with np.errstate(invalid="ignore"):
+        inside = np.isfinite(px).all(axis=2) & (px[..., 0] >= 0) & (px[..., 0] <= w) & (px[..., 1] >= 0) & (px[..., 1] <= h)
+    seen = np.ones(inside.shape, dtype=bool)
+    if corners_cam is not None and len(px):
+        cam = np.asarray(corners_cam, dtype=np.float64)
+        known = np.isfinite(cam).all(axis=(1, 2))
+        inside &= ~known[:, None] | (np.nan_to_num(cam[..., 2], nan=1.0) > 0)
+        seen[known] = P.corner_visibility(cam[known])
+    out = np.zeros(px.shape[:2] + (3,))
+    out[..., :2] = np.where(inside[..., None], px, 0.0)
+    out[..., 2] = np.where(inside, np.where(seen, C.VISIBILITY_VISIBLE, C.VISIBILITY_HIDDEN), C.VISIBILITY_NOT_LABELLED)
     return out
 
 
-def segmentation_for(obj: dict, width: int, height: int) -> list[float]:
-    """Flat polygon ``[x0, y0, x1, y1, ...]`` of the object's silhouette inside the image."""
-    for key in (F.OBJ_CUBOID_PX, F.OBJ_QUAD_PX):
-        pts = np.asarray(obj[key], dtype=np.float64).reshape(-1, 2)
+def segmentation_for(cuboid_px: np.ndarray, quad_px: np.ndarray, bbox_xyxy: np.ndarray, width: int, height: int) -> np.ndarray:
+    """``(k, 2)`` polygon of one object's silhouette inside the image, pixels.
+
+    The convex hull of the projected cuboid clipped to the image; the clipped
+    footprint when the cuboid is not finite; the box as a last resort.
+    """
+    import cv2
+
+    rect = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=np.float32)
+    for pts in (cuboid_px, quad_px):
+        pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
         if not np.isfinite(pts).all():
             continue
-        poly = P.clip_polygon_to_rect(P.convex_hull(pts), width, height)
-        if poly.shape[0] >= 3 and P.polygon_area(poly) > 0:
-            return [v for xy in _pairs(poly) for v in xy]
-    x0, y0, x1, y1 = (float(v) for v in obj[F.OBJ_BBOX_XYXY])
-    return [v for xy in _pairs([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]) for v in xy]
+        hull = cv2.convexHull(pts.astype(np.float32))
+        if hull.shape[0] < 3:
+            continue
+        area, poly = cv2.intersectConvexConvex(hull, rect)
+        if area > 0 and poly is not None and poly.shape[0] >= 3:
+            return poly.reshape(-1, 2).astype(np.float64)
+    x0, y0, x1, y1 = (float(v) for v in bbox_xyxy)
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+
+
+def _fixed(arr: pa.Array, shape: tuple[int, ...]) -> np.ndarray:
+    flat = arr
+    for _ in shape:
+        flat = pc.list_flatten(flat)
+    return flat.to_numpy(zero_copy_only=False).astype(np.float64).reshape(len(arr), *shape)
 
 
 class CocoWriter:
@@ -95,63 +121,89 @@ class CocoWriter:
 
     def add(self, table: pa.Table) -> None:
         """Add frames (rows of a frames table; the ``image`` bytes are not read, only ``image.path``)."""
-        cols = [c for c in table.column_names if c != F.IMAGE]
-        names = table.column(F.IMAGE).combine_chunks().field(F.IMAGE_PATH).to_pylist() if F.IMAGE in table.column_names else None
-        rows = table.select(cols).to_pylist()
-        for i, row in enumerate(rows):
-            image_id = len(self.images) + 1
-            w, h = int(row[F.WIDTH]), int(row[F.HEIGHT])
-            cap = row[F.CAPTURE_ID]
+        n = table.num_rows
+        names = table.column(F.IMAGE).combine_chunks().field(F.IMAGE_PATH).to_pylist() if F.IMAGE in table.column_names else [None] * n
+        caps = table.column(F.CAPTURE_ID).to_pylist()
+        frames = table.column(F.FRAME).to_pylist()
+        times = table.column(F.TIME_S).to_pylist()
+        widths = table.column(F.WIDTH).to_pylist()
+        heights = table.column(F.HEIGHT).to_pylist()
+        cams = table.column(F.CAMERA).to_pylist()
+        first_id = len(self.images) + 1
+        for r in range(n):
+            cap = caps[r]
             if cap not in self.cameras:
-                self.cameras[cap] = {k: _nums(v) if isinstance(v, list) else v for k, v in row[F.CAMERA].items()}
-            self.images.append(
-                {
-                    "id": image_id,
-                    "file_name": names[i] if names is not None else f"{cap}_{row[F.FRAME]:06d}.jpg",
-                    "width": w,
-                    "height": h,
-                    C.EXTENSION_KEY: {
-                        C.IMG_EXT_CAPTURE_ID: cap,
-                        C.IMG_EXT_FRAME: int(row[F.FRAME]),
-                        C.IMG_EXT_TIME_S: _num(row[F.TIME_S]),
-                    },
-                }
-            )
-            for obj in row[F.OBJECTS] or []:
-                self.annotations.append(self._annotation(obj, image_id, row, w, h))
-
-    def _annotation(self, obj: dict, image_id: int, row: dict, w: int, h: int) -> dict:
-        x0, y0, x1, y1 = (float(v) for v in obj[F.OBJ_BBOX_XYXY])
-        seg = segmentation_for(obj, w, h)
-        kps = keypoints_for(obj, row[F.CAMERA], w, h)
-        ext = {
-            C.EXT_TRACK_ID: int(obj[F.OBJ_TRACK_ID]),
-            C.EXT_CAPTURE_ID: row[F.CAPTURE_ID],
-            C.EXT_FRAME: int(row[F.FRAME]),
-            C.EXT_TIME_S: _num(row[F.TIME_S]),
-            C.EXT_QUAD_PX: _pairs(obj[F.OBJ_QUAD_PX]),
-            C.EXT_CUBOID_PX: _pairs(obj[F.OBJ_CUBOID_PX]),
-            C.EXT_TRUNCATION: _num(obj[F.OBJ_TRUNCATION]),
-            C.EXT_VISIBLE_FRACTION: _num(obj[F.OBJ_VISIBLE_FRACTION]),
-            C.EXT_OCCLUSION_LEVEL: int(obj[F.OBJ_OCCLUSION_LEVEL]),
-            C.EXT_CENTER_CAM_M: _nums(obj[F.OBJ_CENTER_CAM_M]),
-            C.EXT_SIZE_LWH_M: _nums(obj[F.OBJ_SIZE_LWH_M]),
-            C.EXT_YAW_CAM_RAD: _num(obj[F.OBJ_YAW_CAM_RAD]),
-            C.EXT_DISTANCE_M: _num(obj[F.OBJ_DISTANCE_M]),
-            C.EXT_KINEMATICS: {k: _num(obj[k]) for k in F.KINEMATIC_COLUMNS},
-        }
-        return {
-            "id": len(self.annotations) + 1,
-            "image_id": image_id,
-            "category_id": C.category_id(obj[F.OBJ_CLASS]),
-            "bbox": [_num(x0), _num(y0), _num(x1 - x0), _num(y1 - y0)],
-            "area": _num(P.polygon_area(np.asarray(seg).reshape(-1, 2))),
-            "iscrowd": 0,
-            "segmentation": [seg],
-            "keypoints": kps,
-            "num_keypoints": int(sum(1 for v in kps[2::3] if v > 0)),
-            C.EXTENSION_KEY: ext,
-        }
+                self.cameras[cap] = {k: _nums(v) if isinstance(v, list) else v for k, v in cams[r].items()}
+            self.images.append({
+                "id": first_id + r,
+                "file_name": names[r] if names[r] else f"{cap}_{frames[r]:06d}.jpg",
+                "width": int(widths[r]),
+                "height": int(heights[r]),
+                C.EXTENSION_KEY: {C.IMG_EXT_CAPTURE_ID: cap, C.IMG_EXT_FRAME: int(frames[r]), C.IMG_EXT_TIME_S: _num(times[r])},
+            })  # fmt: skip
+        objects = table.column(F.OBJECTS).combine_chunks()
+        parent = pc.list_parent_indices(objects).to_numpy()
+        flat = pc.list_flatten(objects)
+        m = len(flat)
+        if m == 0:
+            return
+        col = {name: flat.field(name) for name in F.OBJECT_COLUMNS}
+        bbox = _fixed(col[F.OBJ_BBOX_XYXY], (4,))
+        quad = _fixed(col[F.OBJ_QUAD_PX], (4, 2))
+        cub = _fixed(col[F.OBJ_CUBOID_PX], (8, 2))
+        size = _fixed(col[F.OBJ_SIZE_LWH_M], (3,))
+        ccam = _fixed(col[F.OBJ_CENTER_CAM_M], (3,))
+        scal = {k: col[k].to_numpy(zero_copy_only=False).astype(np.float64)
+                for k in (F.OBJ_TRUNCATION, F.OBJ_VISIBLE_FRACTION, F.OBJ_YAW_CAM_RAD, F.OBJ_DISTANCE_M) + F.KINEMATIC_COLUMNS}  # fmt: skip
+        W = np.array(widths, dtype=np.float64)[parent]
+        Hh = np.array(heights, dtype=np.float64)[parent]
+        # 3D corners in each frame's camera, for the keypoint visibility
+        ground = P.cuboid_corners_ground(scal[F.OBJ_X_M], scal[F.OBJ_Y_M], scal[F.OBJ_YAW_RAD], size)
+        corners_cam = np.full(ground.shape, np.nan)
+        for r in np.unique(parent).tolist():
+            idx = parent == r
+            R = np.asarray(cams[r][F.CAMERA_R], dtype=np.float64).reshape(3, 3)
+            corners_cam[idx] = P.to_camera(ground[idx], R, np.asarray(cams[r][F.CAMERA_T], dtype=np.float64))
+        kps = keypoints_array(cub, corners_cam, W, Hh)
+        kps_list = np.where(kps[..., 2:] > 0, np.round(kps, DECIMALS), kps).reshape(m, -1).tolist()
+        nkp = (kps[..., 2] > 0).sum(axis=1).tolist()
+        cats = [C.category_id(c) for c in col[F.OBJ_CLASS].to_pylist()]
+        tids = col[F.OBJ_TRACK_ID].to_pylist()
+        occ = col[F.OBJ_OCCLUSION_LEVEL].to_pylist()
+        xywh = _rounded(np.concatenate([bbox[:, :2], bbox[:, 2:] - bbox[:, :2]], axis=1))
+        quad_l, cub_l, size_l, ccam_l = _rounded(quad), _rounded(cub), _rounded(size), _rounded(ccam)
+        sc = {k: _rounded(v) for k, v in scal.items()}
+        for i in range(m):
+            r = int(parent[i])
+            kp = [int(v) if j % 3 == 2 or v == 0 else v for j, v in enumerate(kps_list[i])]
+            seg = segmentation_for(cub[i], quad[i], bbox[i], int(W[i]), int(Hh[i]))
+            self.annotations.append({
+                "id": len(self.annotations) + 1,
+                "image_id": first_id + r,
+                "category_id": cats[i],
+                "bbox": xywh[i],
+                "area": _num(P.polygon_area(seg)),
+                "iscrowd": 0,
+                "segmentation": [[v for xy in _rounded(seg) for v in xy]],
+                "keypoints": kp,
+                "num_keypoints": int(nkp[i]),
+                C.EXTENSION_KEY: {
+                    C.EXT_TRACK_ID: int(tids[i]),
+                    C.EXT_CAPTURE_ID: caps[r],
+                    C.EXT_FRAME: int(frames[r]),
+                    C.EXT_TIME_S: _num(times[r]),
+                    C.EXT_QUAD_PX: quad_l[i],
+                    C.EXT_CUBOID_PX: cub_l[i],
+                    C.EXT_TRUNCATION: sc[F.OBJ_TRUNCATION][i],
+                    C.EXT_VISIBLE_FRACTION: sc[F.OBJ_VISIBLE_FRACTION][i],
+                    C.EXT_OCCLUSION_LEVEL: int(occ[i]),
+                    C.EXT_CENTER_CAM_M: ccam_l[i],
+                    C.EXT_SIZE_LWH_M: size_l[i],
+                    C.EXT_YAW_CAM_RAD: sc[F.OBJ_YAW_CAM_RAD][i],
+                    C.EXT_DISTANCE_M: sc[F.OBJ_DISTANCE_M][i],
+                    C.EXT_KINEMATICS: {k: sc[k][i] for k in F.KINEMATIC_COLUMNS},
+                },
+            })  # fmt: skip
 
     def to_dict(self) -> dict:
         return {

@@ -229,7 +229,7 @@ def tracks_table(capture_id: str, tracks: pa.Table, reference_points: Sequence[s
 def _leaf_paths(schema_bytes: bytes) -> tuple[str, ...]:
     schema = pa.ipc.read_schema(pa.py_buffer(schema_bytes))
     buf = io.BytesIO()
-    pq.write_table(schema.empty_table(), buf)
+    pq.write_table(pa.Table.from_batches([], schema=schema), buf)  # (empty_table() imports pandas)
     pf = pq.ParquetFile(io.BytesIO(buf.getvalue()))
     return tuple(pf.schema.column(i).path for i in range(len(pf.schema)))
 
@@ -307,7 +307,7 @@ class ShardWriter:
             if exc_type is None:
                 self._flush(final=True)
                 if self.rows == 0:
-                    self._writer.write_table(self.schema.empty_table())
+                    self._writer.write_table(pa.Table.from_batches([], schema=self.schema))
             self._writer.close()
         except BaseException as err:
             self._ctx.__exit__(type(err), err, err.__traceback__)

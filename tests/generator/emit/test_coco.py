@@ -1,5 +1,4 @@
 import contextlib
-import copy
 import io
 import json
 
@@ -76,10 +75,23 @@ def test_clip_and_area():
     assert P.polygon_area(P.convex_hull(np.vstack([square, [[0.0, 0.0]]]))) == pytest.approx(100.0)
 
 
-def test_keypoints_outside_the_image_are_not_labelled(dataset):
-    from truebox.generator.emit.coco import keypoints_for
-    from truebox.schemas import frames as F
+def test_keypoints_outside_the_image_or_behind_are_not_labelled():
+    from truebox.generator.emit.coco import keypoints_array
 
-    obj = {F.OBJ_CUBOID_PX: [[-10.0, 5.0]] + [[5.0, 5.0]] * 7, F.OBJ_X_M: None, F.OBJ_YAW_RAD: None, F.OBJ_Y_M: None, F.OBJ_SIZE_LWH_M: None}
-    kp = keypoints_for(copy.deepcopy(obj), {}, 20, 20)
-    assert kp[:3] == [0, 0, C.VISIBILITY_NOT_LABELLED] and kp[5] == C.VISIBILITY_VISIBLE
+    px = np.array([[[-10.0, 5.0]] + [[5.0, 5.0]] * 7])
+    kp = keypoints_array(px, None, np.array([20]), np.array([20]))
+    assert kp[0, 0].tolist() == [0, 0, C.VISIBILITY_NOT_LABELLED] and kp[0, 1].tolist() == [5, 5, C.VISIBILITY_VISIBLE]
+    cam = np.tile([[0.0, 0.0, 10.0]], (1, 8, 1))
+    cam[0, 2, 2] = -1.0  # behind the camera
+    assert keypoints_array(px, cam, np.array([20]), np.array([20]))[0, 2, 2] == C.VISIBILITY_NOT_LABELLED
+
+
+def test_segmentation_is_the_clipped_silhouette():
+    from truebox.generator.emit.coco import segmentation_for
+
+    cub = np.array([[-5.0, -5.0], [5.0, -5.0], [5.0, 5.0], [-5.0, 5.0]] * 2)
+    seg = segmentation_for(cub, cub[:4], np.array([0, 0, 5, 5]), 10, 10)
+    assert P.polygon_area(seg) == pytest.approx(25.0)
+    nan = np.full((8, 2), np.nan)
+    box = segmentation_for(nan, nan[:4], np.array([1.0, 2.0, 4.0, 6.0]), 10, 10)
+    assert P.polygon_area(box) == pytest.approx(12.0)
