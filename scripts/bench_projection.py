@@ -285,26 +285,29 @@ def bench_capture(capture: Path, tracks_path: Path | None, seed: int = 0) -> Non
         cols[T.WIDTH_M] = pa.array(truth_tab.column(T.WIDTH_M).to_numpy() + dw[inv])
         tracks = pa.table(cols)
         label = "truth + extraction-like noise"
-    got = label_frames(tracks, est, road_t, spec.vehicles.classes)
     a = np.degrees(np.arccos(np.clip((np.trace(est.R.T @ true_cal.R) - 1) / 2, -1, 1)))
-    e_q, e_c = [], []
-    for r, g in zip(ref, got):
-        # Associate by ground position (extracted ids differ from the truth's).
-        if len(r) == 0 or len(g) == 0:
-            continue
-        d = np.hypot(r.x_m[:, None] - g.x_m[None], r.y_m[:, None] - g.y_m[None])
-        for i in range(len(r)):
-            j = int(np.argmin(d[i]))
-            if d[i, j] > 1.5:
-                continue
-            inside = np.all((r.cuboid_px[i] >= 0) & (r.cuboid_px[i] <= np.array(est.image_size)), axis=-1)
-            diff = np.linalg.norm(r.cuboid_px[i].astype(float) - g.cuboid_px[j].astype(float), axis=-1)
-            e_c.append(diff[inside])
-            e_q.append(diff[:4][inside[:4]])
-    print(f"\n== capture {capture} ({label}); calibration {dt:.2f} s")
+    print(f"\n== capture {capture}; calibration {dt:.2f} s")
     print(f"outliers {np.flatnonzero(~est.inliers).tolist()} (truth: mis-click {truth.get('misclick_index')}), rotation error {a:.3f} deg, "
           f"centre error {np.linalg.norm(est.camera_center_m - np.asarray(truth['camera_centre_m'])):.3f} m")  # fmt: skip
-    print(f"footprint corner RMSE {rmse(e_q):.3f} px, cuboid corner RMSE {rmse(e_c):.3f} px over {len(e_c)} matched objects")
+    for name, tab in (("true tracks", truth_tab), (label, tracks)):
+        t1 = time.perf_counter()
+        got = label_frames(tab, est, road_t, spec.vehicles.classes)
+        rate = len(road_t) / (time.perf_counter() - t1)
+        e_q, e_c, unmatched = [], [], 0
+        for r, g in zip(ref, got):
+            # Associate by ground position (extracted ids differ from the truth's).
+            for i in range(len(r)):
+                d = np.hypot(r.x_m[i] - g.x_m, r.y_m[i] - g.y_m) if len(g) else np.array([np.inf])
+                j = int(np.argmin(d))
+                if d[j] > 1.5:
+                    unmatched += 1
+                    continue
+                inside = np.all((r.cuboid_px[i] >= 0) & (r.cuboid_px[i] <= np.array(est.image_size)), axis=-1)
+                diff = np.linalg.norm(r.cuboid_px[i].astype(float) - g.cuboid_px[j].astype(float), axis=-1)
+                e_c.append(diff[inside])
+                e_q.append(diff[:4][inside[:4]])
+        print(f"{name:34s} footprint corner RMSE {rmse(e_q):6.3f} px, cuboid corner RMSE {rmse(e_c):6.3f} px, "
+              f"{len(e_c)} objects matched, {unmatched} unmatched ({rate:.1f} frames/s labelled)")
 
 
 def main() -> None:

@@ -63,9 +63,11 @@ def plot_calibration(
     for ax, img, picked, mapped, title, size in panels:
         if img is not None:
             ax.imshow(img)
+            ih, iw = img.shape[:2]
+            ax.set_xlim(-0.03 * iw, 1.03 * iw)  # keep the view on the image; long vectors are clipped
+            ax.set_ylim(1.03 * ih, -0.03 * ih)
         else:
-            lo = np.minimum(picked.min(0), mapped.min(0)) - 50
-            hi = np.maximum(picked.max(0), mapped.max(0)) + 50
+            lo, hi = picked.min(0) - 50, picked.max(0) + 50
             if size is not None:
                 lo, hi = np.minimum(lo, 0), np.maximum(hi, size)
             ax.set_xlim(lo[0], hi[0])
