@@ -128,7 +128,14 @@ def _correspondences(rng, cam: RoadsideCamera, H_ground_from_plate, plate_size, 
     raw = cam.project(xyz)
     W, Hh = cam.size
     d = np.hypot(*(ground - cam.centre_m[:2]).T)
-    ok = (zc > 1.0) & (raw[:, 0] > 25) & (raw[:, 0] < W - 25) & (raw[:, 1] > 25) & (raw[:, 1] < Hh - 25) & (d < 60)
+    # only rays inside the lens' field of view: beyond the raw corners' radius the
+    # distortion polynomial folds back and would put hidden points inside the image
+    und = cam.project_undistorted(xyz)
+    corners = np.array([[0, 0], [W, 0], [0, Hh], [W, Hh]], np.float64)[:, None, :]
+    und_c = cv2.undistortPoints(corners, cam.K, cam.dist, P=cam.K).reshape(-1, 2)
+    r_max = np.min(np.hypot(*((und_c - cam.K[:2, 2]) / np.diag(cam.K)[:2]).T))
+    r = np.hypot(*((und - cam.K[:2, 2]) / np.diag(cam.K)[:2]).T)
+    ok = (zc > 1.0) & (r < r_max) & (raw[:, 0] > 25) & (raw[:, 0] < W - 25) & (raw[:, 1] > 25) & (raw[:, 1] < Hh - 25) & (d < 60)
     idx = np.flatnonzero(ok)
     if idx.size < n:
         raise ValueError(f"roadside camera sees only {idx.size} plate points; need {n} correspondences")

@@ -17,7 +17,7 @@ import numpy as np
 
 from truebox.generator.geometry import apply_homography, box_corners
 from truebox.generator.synth.camera import RoadsideCamera
-from truebox.generator.synth.textures import PlateLayers, VehicleLook, edge_alpha, sensor_noise, smooth_noise
+from truebox.generator.synth.textures import PlateLayers, VehicleLook, edge_alpha, rounded_box_distance, sensor_noise, smooth_noise
 
 __all__ = ["Pose", "WorldCanvas", "CloudShadow", "DroneRenderer", "RoadsideRenderer", "merge_rects"]
 
@@ -167,15 +167,33 @@ class DroneRenderer:
         return _rect_of(apply_homography(self.canvas.H_canvas_from_ground, pts), self.canvas.size)
 
     def draw_shadow(self, img: np.ndarray, rect, p: Pose, strength: float = 0.5) -> None:
-        """Darken ``img`` (float32, the ``rect``-sized region) under the swept footprint of the vehicle's box (soft)."""
+        """Darken ``img`` (float32, the ``rect``-sized region) under the vehicle's cast shadow.
+
+        The shadow of a box-shaped body on the ground: the convex hull of its
+        footprint and the footprint moved along the sun direction by the height,
+        slightly inset, with a penumbra that widens with height.
+        """
         x0, y0, x1, y1 = rect
-        cover = np.zeros((y1 - y0, x1 - x0), np.float32)
-        soft = 0.12 + 0.03 * p.height_m
-        for f in np.linspace(0.0, 1.0, 6):
-            off = self.sun * p.height_m * f * (0.85 if f > 0 else 0.0)
-            a, b = _body_coords(self.canvas, rect, p.xy_m + off, p.yaw_rad)
-            d = np.minimum(p.length_m / 2 - 0.05 - np.abs(a), p.width_m / 2 - 0.05 - np.abs(b))
-            cover = np.maximum(cover, edge_alpha(d / soft - 0.5) if soft > 0 else (d > 0).astype(np.float32))
+        foot = box_corners(p.xy_m[None], p.yaw_rad, p.length_m - 0.15, p.width_m - 0.15)[0]
+        pts = np.concatenate([foot, foot + self.sun * p.height_m * 0.9])
+        hull_px = apply_homography(self.canvas.H_canvas_from_ground, pts) - [x0, y0]
+        hull = cv2.convexHull(hull_px.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+        soft_px = (0.1 + 0.04 * p.height_m) / self.m_per_px
+        u, v = np.meshgrid(np.arange(x1 - x0, dtype=np.float64), np.arange(y1 - y0, dtype=np.float64))
+        d = np.full(u.shape, -np.inf)
+        e1, e2 = hull[1] - hull[0], hull[2 % len(hull)] - hull[0]
+        area2 = e1[0] * e2[1] - e1[1] * e2[0]
+        orient = 1.0 if area2 > 0 else -1.0
+        for i in range(len(hull)):
+            p0, p1 = hull[i], hull[(i + 1) % len(hull)]
+            e = p1 - p0
+            n_len = np.hypot(e[0], e[1])
+            if n_len < 1e-9:
+                continue
+            # outward distance of each pixel centre from this edge
+            out = orient * ((u - p0[0]) * e[1] - (v - p0[1]) * e[0]) / n_len
+            d = np.maximum(d, out)
+        cover = np.clip(0.5 - d / soft_px, 0.0, 1.0).astype(np.float32)
         img *= (1.0 - strength * cover)[..., None]
 
     def body_rect(self, p: Pose) -> tuple[int, int, int, int] | None:
@@ -187,7 +205,7 @@ class DroneRenderer:
         x0, y0, x1, y1 = rect
         a, b = _body_coords(self.canvas, rect, p.xy_m, p.yaw_rad)
         mpp = self.m_per_px
-        d = np.minimum(p.length_m / 2 - np.abs(a), p.width_m / 2 - np.abs(b))
+        d = rounded_box_distance(a, b, p.length_m / 2, p.width_m / 2, p.look.corner_radius_m)
         alpha = edge_alpha(d / mpp)
         cx, cy = p.look.centre_px
         mx = (a / p.look.m_per_px + cx).astype(np.float32)
@@ -276,11 +294,22 @@ class DroneRenderer:
         canvas = self.compose(t, poses, extra)
         H = H_frame_from_plate @ np.linalg.inv(self.canvas.H_canvas_from_plate)
         frame = cv2.warpPerspective(canvas, H, self.frame_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        out = frame.astype(np.float32)
-        if self.cloud is not None:
-            out *= self.cloud.factor(t, H, self.frame_size)[..., None]
-        out += sensor_noise(rng, out.shape, self.noise_sigma)
-        return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+        cloud = self.cloud.factor(t, H, self.frame_size) if self.cloud is not None else None
+        return finish_frame(frame, cloud, rng, self.noise_sigma)
+
+
+def finish_frame(image: np.ndarray, factor: np.ndarray | None, rng: np.random.Generator, noise_sigma: float) -> np.ndarray:
+    """Brightness factor ``(h, w)`` (cloud shadow) and sensor noise on a uint8 ``(h, w, 3)`` image.
+
+    Saturating OpenCV passes in 8/16-bit: about three times faster than float numpy at 4K.
+    """
+    out = image
+    if factor is not None:
+        f8 = np.clip(factor * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        out = cv2.multiply(out, cv2.merge([f8, f8, f8]), scale=1.0 / 255.0)
+    noise = sensor_noise(rng, out.shape, noise_sigma, integer=True).astype(np.int16)
+    out16 = cv2.add(out.astype(np.int16), noise)
+    return np.clip(out16, 0, 255).astype(np.uint8)
 
 
 class _Offset:
@@ -363,8 +392,7 @@ class RoadsideRenderer:
         for p in order:
             self._draw_cuboid(img, p)
         raw = cv2.remap(img, self.map_x, self.map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        raw += sensor_noise(rng, raw.shape, self.noise_sigma)
-        return np.clip(raw + 0.5, 0, 255).astype(np.uint8)
+        return finish_frame(np.clip(raw + 0.5, 0, 255).astype(np.uint8), None, rng, self.noise_sigma)
 
     def _draw_cuboid(self, img: np.ndarray, p: Pose) -> None:
         pts = self._faces(p)

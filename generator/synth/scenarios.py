@@ -266,7 +266,7 @@ def _build_mcity(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
     # the standing car with the camera, eastbound at the west side
     car = SynthVehicle(
         track_id=2, cls="car", length_m=4.6, width_m=1.85, height_m=1.5,
-        trajectory=BicycleTrajectory((-17.5, -lane), 0.0, 0.0, 0.0, (), (), -1.38),
+        trajectory=BicycleTrajectory((-19.5, -lane), 0.0, 0.0, 0.0, (), (), -1.38),
     )  # fmt: skip
     parked = tuple(
         SynthVehicle(100 + i, "car", float(rng.uniform(4.3, 4.8)), 1.8, 1.5, BicycleTrajectory((x, y), yaw, 0.0, 0.0, (), (), -1.3))
@@ -281,7 +281,7 @@ def _build_mcity(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
     )
     return Scene(
         config=cfg, H_plate_from_ground=H, vehicles=(truck, car), layout=layout, trees=trees, parked=parked,
-        camera_position_m=(-23.5, -6.2, 7.0), camera_target_m=(6.0, 1.5, 0.0), gps_track_id=1,
+        camera_position_m=(-27.0, -6.2, 7.0), camera_target_m=(6.0, 1.5, 0.0), gps_track_id=1,
         gps_point="T" if "T" in cfg.reference_points else None, origin_lat_lon=(42.2995, -83.6985),
     )  # fmt: skip
 

@@ -107,7 +107,8 @@ def _ground_coords(H_ground_from_canvas: np.ndarray, shape: tuple[int, int]) -> 
     h, w = shape
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     xy = apply_homography(H_ground_from_canvas, np.stack([u, v], axis=-1))
-    return xy[..., 0], xy[..., 1]
+    # float32 is ample for metres within a few hundred of the origin and halves the painting cost
+    return xy[..., 0].astype(np.float32), xy[..., 1].astype(np.float32)
 
 
 def _road_distance(layout: RoadLayout, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -256,12 +257,15 @@ class VehicleLook:
         m_per_px: sprite resolution.
         body_bgr: ``(3,)`` the paint colour (for the side faces in the roadside view).
         window_bgr: ``(3,)``.
+        corner_radius_m: rounding of the silhouette's corners (the true box is the
+            tight rectangle around it, as an annotator would draw it).
     """
 
     sprite: np.ndarray
     m_per_px: float
     body_bgr: np.ndarray
     window_bgr: np.ndarray
+    corner_radius_m: float = 0.0
 
     @property
     def centre_px(self) -> tuple[float, float]:
@@ -269,73 +273,84 @@ class VehicleLook:
         return (w - 1) / 2.0, (h - 1) / 2.0
 
 
+def rounded_box_distance(a: np.ndarray, b: np.ndarray, half_l: float, half_w: float, radius: float) -> np.ndarray:
+    """Signed distance (m, + inside) to a rectangle of half sizes ``half_l`` x ``half_w`` with rounded corners."""
+    r = min(radius, half_l, half_w)
+    qa = np.abs(a) - (half_l - r)
+    qb = np.abs(b) - (half_w - r)
+    outside = np.hypot(np.maximum(qa, 0.0), np.maximum(qb, 0.0))
+    inside = np.minimum(np.maximum(qa, qb), 0.0)
+    return r - (outside + inside)
+
+
 def make_vehicle_look(rng: np.random.Generator, cls: str, length_m: float, width_m: float) -> VehicleLook:
-    """Top view of a car / van / truck / bus: painted body with convex shading, roof, glass."""
+    """Top view of a car / van / truck / bus: paint with convex shading, glass cabin, roof, panel lines."""
     mpp = SPRITE_M_PER_PX
     w_px = int(np.ceil(length_m / mpp)) + 3
     h_px = int(np.ceil(width_m / mpp)) + 3
     cx, cy = (w_px - 1) / 2.0, (h_px - 1) / 2.0
     a = (np.arange(w_px) - cx)[None, :] * mpp * np.ones((h_px, 1))
     b = (cy - np.arange(h_px))[:, None] * mpp * np.ones((1, w_px))
-    ua = a / (length_m / 2.0)  # -1 rear .. +1 front
-    ub = b / (width_m / 2.0)  # -1 right .. +1 left
-    body = _PALETTE[rng.integers(len(_PALETTE))] * rng.uniform(0.85, 1.1)
-    glass = np.array([45, 38, 35], np.float32) * rng.uniform(0.8, 1.2)
-    img = np.empty((h_px, w_px, 3), np.float32)
-    # convex body: brighter along the spine, darker at the sides and ends
-    shade = 1.0 - 0.28 * ub**4 - 0.18 * ua**8
-    img[...] = body * shade[..., None]
-
-    def rect(a0, a1, b0, b1, soft=0.04):
-        da = np.minimum(a - a0, a1 - a) / soft
-        db = np.minimum(b - b0, b1 - b) / soft
-        return np.clip(0.5 + np.minimum(da, db), 0.0, 1.0)[..., None]
-
     L, W = length_m, width_m
-    if cls in ("truck", "bus"):
-        if cls == "truck":
-            cab = min(2.4, 0.28 * L)
-            gap = 0.25
-            box_col = np.array([228, 230, 232], np.float32) * rng.uniform(0.9, 1.05)
-            m_box = rect(-L / 2 + 0.02, L / 2 - cab - gap, -W / 2 + 0.03, W / 2 - 0.03)
-            ribs = 0.93 + 0.07 * (np.mod(a, 0.6) > 0.08)
-            img = img * (1 - m_box) + (box_col * ribs[..., None]) * m_box
-            m_gap = rect(L / 2 - cab - gap, L / 2 - cab, -W / 2, W / 2)
-            img = img * (1 - m_gap) + np.float32(25) * m_gap
-            m_ws = rect(L / 2 - 0.55, L / 2 - 0.15, -W / 2 + 0.15, W / 2 - 0.15)
-            img = img * (1 - m_ws) + glass * m_ws
-        else:
-            m_roof = rect(-L / 2 + 0.5, L / 2 - 0.5, -W / 2 + 0.25, W / 2 - 0.25)
-            img = img * (1 - 0.25 * m_roof) + (img * 1.15) * 0.25 * m_roof
-            m_ac = rect(-1.2, 1.2, -0.7, 0.7)
-            img = img * (1 - m_ac) + np.float32(185) * m_ac
-            m_ws = rect(L / 2 - 0.35, L / 2 - 0.08, -W / 2 + 0.12, W / 2 - 0.12)
-            img = img * (1 - m_ws) + glass * m_ws
+    ua, ub = a / (L / 2.0), b / (W / 2.0)  # -1 rear .. +1 front, -1 right .. +1 left
+    body = _PALETTE[rng.integers(len(_PALETTE))] * rng.uniform(0.85, 1.1)
+    glass = np.array([48, 40, 36], np.float32) * rng.uniform(0.8, 1.2)
+    radius = {"car": 0.45, "van": 0.3}.get(cls, 0.12) * rng.uniform(0.8, 1.2)
+    edge = rounded_box_distance(a, b, L / 2, W / 2, radius)
+
+    def box(a0, a1, b0, b1, r=0.06, soft=0.03):
+        d = rounded_box_distance(a - (a0 + a1) / 2, b - (b0 + b1) / 2, (a1 - a0) / 2, (b1 - b0) / 2, r)
+        return np.clip(0.5 + d / soft, 0.0, 1.0)[..., None]
+
+    def paint(img, mask, col):
+        return img * (1 - mask) + col * mask
+
+    # convex panels: darker towards the sides and the ends, a soft highlight along the spine
+    shade = 0.74 + 0.26 * np.cos(np.clip(ub, -1, 1) * 1.3) ** 0.7 - 0.1 * np.abs(ua) ** 6
+    img = body[None, None, :] * shade[..., None]
+    if cls == "truck":
+        cab = min(2.4, 0.28 * L)
+        gap = 0.25
+        box_col = np.array([228, 230, 232], np.float32) * rng.uniform(0.88, 1.05)
+        ribs = 0.94 + 0.06 * (np.mod(a, 0.6) > 0.06)
+        img = paint(img, box(-L / 2, L / 2 - cab - gap, -W / 2, W / 2, r=0.08), box_col * (ribs * (0.92 + 0.08 * np.cos(ub * 1.2)))[..., None])
+        img = paint(img, box(L / 2 - cab - gap, L / 2 - cab, -W / 2 + 0.1, W / 2 - 0.1, r=0.02), np.float32(30))
+        img = paint(img, box(L / 2 - 0.6, L / 2 - 0.12, -W / 2 + 0.14, W / 2 - 0.14, r=0.1), glass)
+        img = paint(img, box(L / 2 - cab + 0.15, L / 2 - 0.75, -W / 2 + 0.2, W / 2 - 0.2, r=0.15), body * 1.08)
+    elif cls == "bus":
+        img = paint(img, box(-L / 2 + 0.4, L / 2 - 0.4, -W / 2 + 0.22, W / 2 - 0.22, r=0.2), body * 1.1)
+        for c0 in (-L / 4, 0.0, L / 4):
+            img = paint(img, box(c0 - 0.8, c0 + 0.8, -0.65, 0.65, r=0.1), np.float32(190) * (0.95 + 0.05 * (np.mod(a, 0.2) > 0.1))[..., None])
+        img = paint(img, box(L / 2 - 0.35, L / 2 - 0.05, -W / 2 + 0.12, W / 2 - 0.12, r=0.08), glass)
     else:
-        ws_front = L / 2 - (0.30 if cls == "van" else 0.24) * L
-        roof_front = ws_front - (0.35 if cls == "van" else 0.55)
-        roof_rear = -L / 2 + (0.12 if cls == "van" else 0.22) * L
-        rw_rear = roof_rear - (0.1 if cls == "van" else 0.45)
-        side = W / 2 - 0.16
-        m_ws = rect(roof_front, ws_front, -side + 0.08, side - 0.08)
-        img = img * (1 - m_ws) + glass * m_ws
-        m_rw = rect(rw_rear, roof_rear, -side + 0.12, side - 0.12)
-        img = img * (1 - m_rw) + glass * m_rw
-        m_roof = rect(roof_rear, roof_front, -side, side)
-        img = img * (1 - m_roof) + (body * (1.06 - 0.12 * ub**2)[..., None]) * m_roof
-        if rng.random() < 0.25:  # sunroof
-            m_sr = rect(roof_front - 0.8, roof_front - 0.15, -0.35, 0.35)
-            img = img * (1 - m_sr) + glass * m_sr
-        for sgn in (-1, 1):  # mirrors stay inside the box
-            m_mi = rect(ws_front - 0.15, ws_front + 0.05, sgn * W / 2 - 0.1 if sgn > 0 else -W / 2, W / 2 if sgn > 0 else -W / 2 + 0.1)
-            img = img * (1 - m_mi) + (body * 0.6) * m_mi
-    img += rng.standard_normal((h_px, w_px, 1)).astype(np.float32) * 2.5
+        van = cls == "van"
+        hood = (0.17 if van else 0.27) * L  # front of the cabin from the nose
+        trunk = (0.05 if van else 0.17) * L
+        ws = 0.3 if van else 0.62  # windscreen length on the top view
+        rw = 0.15 if van else 0.42
+        cab_front, cab_rear = L / 2 - hood, -L / 2 + trunk
+        side = W / 2 - 0.12
+        taper = 0.12  # the cabin is narrower than the body
+        cab = box(cab_rear, cab_front, -side + taper, side - taper, r=0.25)
+        sky = 1.0 + 0.35 * np.clip(1.0 - np.abs(ub) * 1.4, 0, 1)  # sky reflection in the glass
+        img = paint(img, cab, glass * sky[..., None])
+        roof = box(cab_rear + rw, cab_front - ws, -side + taper + 0.1, side - taper - 0.1, r=0.18, soft=0.04)
+        img = paint(img, roof, body[None, None, :] * (1.05 - 0.12 * ub**2)[..., None])
+        if not van and rng.random() < 0.3:
+            img = paint(img, box(cab_front - ws - 0.75, cab_front - ws - 0.15, -0.35, 0.35, r=0.08), glass)
+        # panel lines: bonnet and boot edges
+        for a0 in (cab_front + 0.02, cab_rear - 0.02):
+            line = np.clip(1.0 - np.abs(a - a0) / 0.025, 0, 1) * (np.abs(b) < side - 0.05)
+            img *= (1.0 - 0.25 * line)[..., None]
+    # ambient occlusion along the silhouette and small texture noise
+    img *= (1.0 - 0.35 * np.exp(-np.clip(edge, 0, None) / 0.07))[..., None]
+    img += rng.standard_normal((h_px, w_px, 1)).astype(np.float32) * 2.0
     sprite = np.clip(img + 0.5, 0, 255).astype(np.uint8)
-    return VehicleLook(sprite=sprite, m_per_px=mpp, body_bgr=body, window_bgr=glass)
+    return VehicleLook(sprite=sprite, m_per_px=mpp, body_bgr=body.astype(np.float32), window_bgr=glass.astype(np.float32), corner_radius_m=float(radius))
 
 
-def sensor_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float) -> np.ndarray:
-    """Zero-mean Gaussian noise of std ``sigma``, float32, quantised to 256 levels.
+def sensor_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float, integer: bool = False) -> np.ndarray:
+    """Zero-mean Gaussian noise of std ``sigma``, float32 quantised to 256 levels (int8 when ``integer``).
 
     Random bytes through the normal inverse CDF: statistically a Gaussian for an
     8-bit sensor and about six times faster than ``standard_normal`` on a 4K frame.
@@ -343,6 +358,8 @@ def sensor_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float)
     from scipy.special import ndtri
 
     lut = (sigma * ndtri((np.arange(256) + 0.5) / 256.0)).astype(np.float32)
+    if integer:
+        lut = np.clip(np.rint(lut), -127, 127).astype(np.int8)
     raw = np.frombuffer(rng.bytes(int(np.prod(shape))), np.uint8).reshape(shape)
     if raw.ndim == 3 and raw.shape[2] <= 4:
         return cv2.LUT(raw, lut)
