@@ -295,6 +295,76 @@ def _relabel(ext: pa.Table, truth: pa.Table) -> pa.Table:
     return ext.set_column(ext.schema.get_field_index(T.TRACK_ID), T.TRACK_ID, pa.array(new, pa.int64()))
 
 
+def realdata_tracks(root: Path, clip: str) -> tuple[pa.Table, float]:
+    """Raw VCI-DUT vehicle boxes of one clip as a tracks table (ground frame north-up, yaw from the corners)."""
+    import csv
+
+    ratio = float((root / "ratios" / f"{clip}_ratio_pixel2meter.txt").read_text().split()[0])
+    rows = list(csv.DictReader((root / "trajectories" / f"{clip}_traj_veh.csv").open()))
+    fps = 24000 / 1001
+    cols = {k: np.array([float(r[k]) for r in rows]) for k in ("id", "x_c", "y_c", "x_fl", "y_fl", "x_fr", "y_fr", "x_rr", "y_rr", "x_rl", "y_rl", "frame")}
+    fx, fy = (cols["x_fl"] + cols["x_fr"]) / 2, (cols["y_fl"] + cols["y_fr"]) / 2
+    rx, ry = (cols["x_rl"] + cols["x_rr"]) / 2, (cols["y_rl"] + cols["y_rr"]) / 2
+    yaw = np.arctan2(-(fy - ry), fx - rx)  # image y points down; ground Y = -y
+    table = pa.table({
+        T.FRAME: cols["frame"].astype(np.int64), T.TIME_S: cols["frame"] / fps, T.TRACK_ID: cols["id"].astype(np.int64),
+        T.CLASS: ["car"] * len(rows), T.X_M: cols["x_c"] / ratio, T.Y_M: -cols["y_c"] / ratio, T.YAW_RAD: yaw,
+    })  # fmt: skip
+    # A few tracks repeat a frame; keep the first row of each (track, frame).
+    key = cols["id"] * 1e7 + cols["frame"]
+    _, first = np.unique(key, return_index=True)
+    return table.take(pa.array(np.sort(first))), ratio
+
+
+def bench_realdata(args) -> None:
+    """Real VCI-DUT boxes: measurement noise, standing vehicles, and a report of one clip."""
+    from truebox.generator.kinematics import estimate_noise_std
+    from truebox.generator.report.summary import is_standing, track_arrays
+
+    root = Path(args.realdata)
+    clips = sorted(p.name[: -len("_traj_veh.csv")] for p in (root / "trajectories").glob("*_traj_veh.csv"))
+    print(f"\n== Real VCI-DUT boxes ({len(clips)} clips, 23.98 fps; no truth: noise floor and standing vehicles) ==")
+    pos, yaw = [], []
+    standing: dict[str, list] = {name: [] for name in SMOOTHERS}
+    for clip in clips:
+        table, _ = realdata_tracks(root, clip)
+        for tid, tr in track_arrays(table).items():
+            if tr[T.TIME_S].size < 48:
+                continue
+            pos.append(estimate_noise_std(tr[T.TIME_S], tr[T.X_M]))
+            yaw.append(estimate_noise_std(tr[T.TIME_S], np.unwrap(tr[T.YAW_RAD])))
+        est = {name: add_kinematics(table, spec, {}) for name, spec in SMOOTHERS.items()}
+        base = track_arrays(est[BASELINE])
+        for tid, tr in base.items():
+            if tr[T.TIME_S][-1] - tr[T.TIME_S][0] < 5.0 or not is_standing(tr, 0.3, 0.5):
+                continue
+            for name, tab in est.items():
+                e = track_arrays(tab)[tid]
+                standing[name].append((np.std(e[T.SPEED_MPS]), np.std(e[T.YAW_RATE_RADPS])))
+    print(f"box noise (third differences, median over {len(pos)} tracks): position {np.nanmedian(pos):.4f} m, yaw {np.nanmedian(yaw):.4f} rad")
+    n_st = len(standing[BASELINE])
+    print(f"standing vehicles (>= 5 s, within 0.5 m): {n_st}")
+    if n_st:
+        print(f"{'smoother':30s} {'speed std (median)':>18s} {'yaw-rate std (median)':>21s}")
+        for name, vals in standing.items():
+            v = np.array(vals)
+            print(f"{name:30s} {np.median(v[:, 0]):18.4f} {np.median(v[:, 1]):21.4f}")
+    if args.report_dir:
+        from truebox.generator.groundmap import GroundMap
+        from truebox.generator.report import ReportInputs, build_report
+
+        clip = clips[0]
+        table, ratio = realdata_tracks(root, clip)
+        import cv2
+
+        bg = cv2.imread(str(root / "backgrounds" / f"{clip}_background_GSOC.png"))[:, :, ::-1].copy()
+        gm = GroundMap.from_scale(ratio)
+        out = Path(args.report_dir) / clip
+        build_report(table, out, ReportInputs(reference_points={}, kinematics=KinematicsSpec(smoother="rts"), background=bg,
+                                              to_plate=gm.to_plate, title=f"VCI-DUT {clip}"), max_tracks=6)  # fmt: skip
+        print(f"report of {clip} (rts) written to {out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=2)
@@ -305,12 +375,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--from-extract", action="store_true", help="also run on tracks extracted from rendered captures")
     p.add_argument("--extract-seconds", type=float, default=4.0)
     p.add_argument("--extract-gsd", type=float, default=0.055)
+    p.add_argument("--realdata", default="/work/shared/realdata/vci-dut", help="VCI-DUT folder ('' to skip)")
+    p.add_argument("--report-dir", default="", help="also write a report of the first real clip here")
     args = p.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
     ok = print_tracks(bench_tracks(args, rng), args)
     ok &= bench_standing(args, rng)
     ok &= bench_gps(args, rng)
+    if args.realdata and Path(args.realdata).is_dir():
+        bench_realdata(args)
     if args.from_extract:
         bench_from_extract(args, rng)
     print(f"\nrts meets every kinematics target and GPS recovery is within bounds: {'yes' if ok else 'no'}   ({time.perf_counter() - t0:.1f} s)")

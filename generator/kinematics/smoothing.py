@@ -293,6 +293,7 @@ class SavgolSmoother:
 _NX = 8
 _X, _Y, _PSI, _U, _W, _K, _A, _L = range(_NX)
 _EYE = np.eye(_NX)
+_GATE = 16.0  # squared Mahalanobis distance above which a measurement counts as an outlier (3 dof)
 
 
 def _inv_sym3(S: np.ndarray) -> tuple[np.ndarray, float]:
@@ -351,8 +352,10 @@ class RtsSmoother:
     rad^2/s) for what the model leaves out. The ``e`` and curvature noises
     scale with ``|u| + 0.2 m/s``, so both freeze at standstill. Measurement
     noise (``position_noise_m``, ``yaw_noise_rad``) is estimated per track from
-    the data (`estimate_noise_std`) when not given, with a floor of 1 mm and
-    0.1 mrad.
+    the data (`estimate_noise_std`) when not given, with a floor of 2 mm and
+    0.3 mrad. A measurement whose innovation is an outlier (squared
+    Mahalanobis distance above 16) has its noise inflated in proportion, so a
+    mis-fitted box bends the estimate little.
 
     With ``adapt`` the curvature and lateral noises are scaled per track by
     the factor in ``scales`` with the least leave-one-out error of the
@@ -463,7 +466,12 @@ class RtsSmoother:
                 hist[2][k], hist[3][k] = s, P
             Si, logdet = _inv_sym3(P[:3, :3] + R)
             r = z[k] - s[:3]
-            loglik -= 0.5 * (r @ Si @ r + logdet)
+            d2 = float(r @ Si @ r)
+            if d2 > _GATE:
+                # An outlier (a mis-fitted box): inflate its noise instead of following it.
+                Si, logdet = _inv_sym3(P[:3, :3] + R * (d2 / _GATE))
+                d2 = float(r @ Si @ r)
+            loglik -= 0.5 * (d2 + logdet)
             K = P[:, :3] @ Si  # P H^T S^-1 with H selecting (x, y, psi)
             s = s + K @ r
             P = P - K @ P[:3, :]
@@ -549,7 +557,7 @@ class RtsSmoother:
         if r_yaw is None:
             r_yaw = estimate_noise_std(t[head], yaw[head])
             r_yaw = 0.003 if not np.isfinite(r_yaw) else r_yaw
-        r_pos, r_yaw = max(r_pos, 1e-3), max(r_yaw, 1e-4)
+        r_pos, r_yaw = max(r_pos, 2e-3), max(r_yaw, 3e-4)
         R = np.diag([r_pos**2, r_pos**2, r_yaw**2])
         s0, P0 = self._initial(t, z, r_pos, r_yaw)
         scale = 1.0
