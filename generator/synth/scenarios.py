@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from truebox.generator.geometry import box_corners
 from truebox.generator.synth.motion import BicycleTrajectory, Ramp, SplineTrajectory
 from truebox.generator.synth.textures import RoadLayout, TreeSpec
 
@@ -273,7 +274,7 @@ def _build_mcity(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
         for i, (x, y, yaw) in enumerate([(24.0, 5.0, np.pi), (30.5, 5.1, np.pi), (-5.3, 22.0, -np.pi / 2)])
     )
     trees = (
-        TreeSpec(-9.0, -21.0, 4.5),  # overhangs the southbound exit lane: partial occlusion of the truck
+        TreeSpec(-6.3, -21.0, 4.5),  # overhangs the southbound exit lane: partial occlusion of the truck
         TreeSpec(17.0, 12.5, 4.0),
         TreeSpec(-20.0, 13.0, 4.5),
         TreeSpec(36.0, -12.0, 3.5),
@@ -334,7 +335,11 @@ def _build_random(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
     arms = ["E", "N", "W", "S"]
     tid = 1
 
-    def make(cls, arm, lane_idx, turn, dist, speed_fn):
+    t_check = np.arange(-1.0, cfg.seconds + 1.0, 0.1)
+    footprints: list[np.ndarray] = []
+
+    def make(cls, arm, lane_idx, turn, dist, speed_fn) -> bool:
+        """Add a vehicle unless its box would ever overlap another's (drivers do not collide)."""
         nonlocal tid
         (lo, hi), (wlo, whi), height, rear_frac = CLASS_SIZES[cls]
         L, W = float(rng.uniform(lo, hi)), float(rng.uniform(wlo, whi))
@@ -343,8 +348,14 @@ def _build_random(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
         start, yaw, ramps, s_line = _route(layout, arm, lane_idx, turn, dist)
         v0, events = speed_fn(s_line - (L / 2 - rear) - 0.8)  # R's arc length with the nose 0.8 m short of the line
         traj = BicycleTrajectory(start, float(yaw), 0.0, float(v0), _speed_profile(v0, events), ramps, rear)
+        m = traj.motion(t_check)
+        fp = box_corners(m.xy_m, m.yaw_rad, L + 1.0, W + 0.6)
+        if any(_boxes_overlap(fp, other).any() for other in footprints):
+            return False
+        footprints.append(fp)
         vehicles.append(SynthVehicle(tid, cls, L, W, height, traj))
         tid += 1
+        return True
 
     def cruise(v):
         return lambda s_stop: (v, [])
@@ -358,17 +369,23 @@ def _build_random(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
         make("car", arm, 1, str(rng.choice(["straight", "right"])), d + float(rng.uniform(-0.5, 0.5)), cruise(v))
     if n >= 3:  # waiting at the stop line, drives off late in the capture
         go = 0.6 * cfg.seconds
-        make("car", order[1], 1, str(rng.choice(["straight", "left"])),
-             lambda L, rear: layout.stop_line_m + 0.8 + (L / 2 - rear), lambda s_stop: (0.0, [(go, 3.0, 6.0)]))  # fmt: skip
+        for _ in range(12):
+            if make("car", order[int(rng.integers(1, 4))], int(rng.integers(2)), str(rng.choice(["straight", "left", "right"])),
+                    lambda L, rear: layout.stop_line_m + 0.8 + (L / 2 - rear), lambda s_stop: (0.0, [(go, 3.0, 6.0)])):  # fmt: skip
+                break
     if n >= 4:  # creeping, then away
-        arm = order[2]
-        make("van", arm, 0, "left", layout.stop_line_m + 9.0, lambda s_stop: (0.6, [(0.5 * cfg.seconds, 2.5, 4.0)]))
-    while len(vehicles) < n:
+        for _ in range(12):
+            if make("van", order[int(rng.integers(1, 4))], int(rng.integers(2)), str(rng.choice(["straight", "left"])),
+                    layout.stop_line_m + float(rng.uniform(6.0, 12.0)), lambda s_stop: (0.6, [(0.5 * cfg.seconds, 2.5, 4.0)])):  # fmt: skip
+                break
+    attempts = 0
+    while len(vehicles) < n and attempts < 20 * n:
+        attempts += 1
         cls = classes[rng.integers(len(classes))]
         arm = arms[rng.integers(4)]
         lane_idx = int(rng.integers(2))
         turn = str(rng.choice(["straight", "left", "right"]))
-        d = extent(arm) + float(rng.uniform(2.0, 20.0))  # enters the view
+        d = extent(arm) + float(rng.uniform(2.0, 30.0))  # enters the view
         v = float(rng.uniform(5.0, 10.0))
         if rng.random() < 0.4:
             hold = float(rng.uniform(0.5, 2.0))
@@ -386,6 +403,18 @@ def _build_random(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
         camera_position_m=(-cam_d, -layout.half_road_m - 2.0, 8.0), camera_target_m=(5.0, 0.0, 0.0),
         gps_track_id=1 if vehicles else None, gps_point=next(iter(cfg.reference_points), None),
     )  # fmt: skip
+
+
+def _boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(n,)`` bool: boxes ``a[i]`` and ``b[i]`` (``(n, 4, 2)`` corners) intersect (separating axes)."""
+    hit = np.ones(a.shape[0], bool)
+    for box in (a, b):
+        for i in (0, 1):
+            axis = box[:, i + 1] - box[:, i]
+            pa = np.einsum("nkj,nj->nk", a, axis)
+            pb = np.einsum("nkj,nj->nk", b, axis)
+            hit &= (pa.max(1) >= pb.min(1)) & (pb.max(1) >= pa.min(1))
+    return hit
 
 
 def build_scene(cfg: ScenarioConfig, rng: np.random.Generator, realdata: Path | None = None) -> Scene:

@@ -205,3 +205,27 @@ def test_bad_arguments_name_the_problem(tmp_path):
 def test_truth_metadata_records_seed(synth_capture_small):
     meta = pq.read_schema(synth_capture_small.parent / "truth.parquet").metadata
     assert meta[b"truebox.synth.seed"] == b"7"
+
+
+def test_tree_canopy_marks_the_truck_occluded(tmp_path):
+    # late in the mcity story the truck drives south under the canopy that overhangs the exit lane
+    path = render_capture("mcity", tmp_path, seed=2, start_s=10.0, size=(384, 216), seconds=1.5, fps=10.0,
+                          roadside=False, gps=False, preset="ultrafast")  # fmt: skip
+    tb = load_truth(path).to_pandas()
+    truck, car = tb[tb[T.CLASS] == "truck"], tb[tb[T.CLASS] == "car"]
+    assert truck[T.OCCLUDED].any()
+    assert not truck.loc[truck[T.OCCLUDED], T.VISIBLE].any()
+    assert not car[T.OCCLUDED].any() and car[T.VISIBLE].all()
+    assert (truck[T.VISIBLE] == (~truck[T.OCCLUDED] & ~truck[T.TRUNCATED])).all()
+
+
+def test_random_vehicles_never_overlap(tmp_path):
+    from truebox.generator.synth.scenarios import _boxes_overlap
+
+    path = render_capture("random", tmp_path, seed=21, n_vehicles=8, **TINY)
+    tb = load_truth(path).to_pandas()
+    for _, f in tb.groupby(T.FRAME):
+        c = box_corners(f[[T.X_M, T.Y_M]].to_numpy(), f[T.YAW_RAD].to_numpy(), f[T.LENGTH_M].to_numpy(), f[T.WIDTH_M].to_numpy())
+        for i in range(len(c)):
+            for j in range(i + 1, len(c)):
+                assert not _boxes_overlap(c[i : i + 1], c[j : j + 1])[0]
