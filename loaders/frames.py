@@ -9,7 +9,13 @@ each sample is a few slices of it. Targets use torchvision ``tv_tensors`` so
     ``BoundingBoxes`` XYXY ``(n, 4)`` float32, the visible part of each vehicle.
 ``quads``
     ``BoundingBoxes`` XYXYXYXY ``(n, 8)`` float32, the ground footprint FL FR RR RL
-    (not clamped: corners may lie outside the image).
+    (not clamped: corners may lie outside the image). ``v2`` treats this format as
+    a rotated *rectangle*: flips, crops, pads and translations move it exactly, but
+    resizing with unequal scales or affine transforms square a general quadrilateral
+    off; :class:`~truebox.loaders.transforms.QuadsFromPoints` restores it from
+``quad_points``
+    ``KeyPoints`` ``(n, 4, 2)`` float32, the same footprint corners, moved exactly by
+    every transform.
 ``cuboids``
     ``KeyPoints`` ``(n, 8, 2)`` float32, bottom FL FR RR RL then top.
 ``labels`` / ``track_ids``
@@ -47,6 +53,7 @@ _SPECIAL = (F.OBJ_CLASS, F.OBJ_TRACK_ID, F.OBJ_BBOX_XYXY, F.OBJ_QUAD_PX, F.OBJ_C
 
 BOXES = "boxes"
 QUADS = "quads"
+QUAD_POINTS = "quad_points"
 CUBOIDS = "cuboids"
 LABELS = "labels"
 TRACK_IDS = "track_ids"
@@ -292,6 +299,7 @@ class FrameBlock:
         if F.OBJ_QUAD_PX in objects:
             quads = torch.from_numpy(objects[F.OBJ_QUAD_PX][lo:hi].reshape(-1, 8).copy())
             out[QUADS] = tv_tensors.BoundingBoxes(quads, format="XYXYXYXY", canvas_size=canvas, clamping_mode=None)
+            out[QUAD_POINTS] = tv_tensors.KeyPoints(quads.reshape(-1, 4, 2).clone(), canvas_size=canvas)
         if F.OBJ_CUBOID_PX in objects:
             out[CUBOIDS] = tv_tensors.KeyPoints(torch.from_numpy(objects[F.OBJ_CUBOID_PX][lo:hi].copy()), canvas_size=canvas)
         out[LABELS] = torch.from_numpy(self.labels[lo:hi].copy())

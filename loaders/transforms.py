@@ -15,7 +15,7 @@ import torch
 from torchvision import tv_tensors
 from torchvision.transforms import v2
 
-from truebox.loaders.frames import BOXES, object_keys
+from truebox.loaders.frames import BOXES, QUAD_POINTS, QUADS, object_keys
 
 # FL FR RR RL -> mirrored: the old FR is the new FL, the old RL the new RR
 _QUAD_MIRROR = [1, 0, 3, 2]
@@ -63,20 +63,51 @@ class SanitizeObjects(v2.Transform):
         return image, target
 
 
-class RandomHorizontalFlip(v2.RandomHorizontalFlip):
-    """``v2.RandomHorizontalFlip`` that also keeps corners in FL FR RR RL order.
+class QuadsFromPoints(v2.Transform):
+    """Set ``quads`` (XYXYXYXY boxes) from ``quad_points`` (keypoints), e.g. after ``RandomAffine``.
 
-    Quads (``XYXYXYXY`` boxes) and ``(n, 8, 2)`` cuboid keypoints are flipped and
-    their corners re-ordered so the first is still the vehicle's front-left in the
-    mirrored image. 3D and kinematic labels are left as they are (a mirrored image
-    is not a view of the same scene).
+    ``v2`` moves XYXYXYXY boxes as rotated rectangles, which squares a projected
+    footprint off under resizes with unequal scales and affine maps; keypoints move
+    exactly. Put this after the geometric transforms.
+    """
+
+    def forward(self, *inputs: Any) -> Any:
+        image, target = inputs if len(inputs) == 2 else inputs[0]
+        if QUAD_POINTS not in target:
+            return image, target
+        pts = target[QUAD_POINTS]
+        target = dict(target)
+        q = pts.as_subclass(torch.Tensor).reshape(-1, 8)
+        like = target.get(QUADS)
+        if like is not None:
+            target[QUADS] = tv_tensors.BoundingBoxes(q, format="XYXYXYXY", canvas_size=pts.canvas_size, clamping_mode=like.clamping_mode)
+        else:
+            target[QUADS] = tv_tensors.BoundingBoxes(q, format="XYXYXYXY", canvas_size=pts.canvas_size, clamping_mode=None)
+        return image, target
+
+
+class RandomHorizontalFlip(v2.RandomHorizontalFlip):
+    """``v2.RandomHorizontalFlip`` that keeps quads and cuboids in FL FR RR RL order, in box coordinates.
+
+    Quads (``XYXYXYXY`` boxes), quad points and cuboid keypoints are mirrored as
+    ``x -> W - x`` (the convention of boxes; ``v2`` mirrors keypoints as
+    ``W - 1 - x``, one pixel off from the boxes) and their corners re-ordered so
+    the first is still the front-left of the vehicle in the mirrored image.
+    3D and kinematic labels are left as they are (a mirrored image is not a view
+    of the same scene).
     """
 
     def transform(self, inpt: Any, params: dict[str, Any]) -> Any:
-        out = super().transform(inpt, params)
-        if isinstance(out, tv_tensors.BoundingBoxes) and out.format == tv_tensors.BoundingBoxFormat.XYXYXYXY:
-            t = out.as_subclass(torch.Tensor).reshape(-1, 4, 2)[:, _QUAD_MIRROR].reshape(-1, 8)
-            return tv_tensors.wrap(t, like=out)
-        if isinstance(out, tv_tensors.KeyPoints) and out.dim() == 3 and out.shape[1] == 8:
-            return tv_tensors.wrap(out.as_subclass(torch.Tensor)[:, _CUBOID_MIRROR], like=out)
-        return out
+        if isinstance(inpt, tv_tensors.BoundingBoxes) and inpt.format == tv_tensors.BoundingBoxFormat.XYXYXYXY:
+            pts = _mirror(inpt.as_subclass(torch.Tensor).reshape(-1, 4, 2), inpt.canvas_size[1])
+            return tv_tensors.wrap(pts[:, _QUAD_MIRROR].reshape(-1, 8), like=inpt)
+        if isinstance(inpt, tv_tensors.KeyPoints) and inpt.dim() == 3 and inpt.shape[1] in (4, 8):
+            order = _QUAD_MIRROR if inpt.shape[1] == 4 else _CUBOID_MIRROR
+            return tv_tensors.wrap(_mirror(inpt.as_subclass(torch.Tensor), inpt.canvas_size[1])[:, order], like=inpt)
+        return super().transform(inpt, params)
+
+
+def _mirror(points: torch.Tensor, width: int) -> torch.Tensor:
+    out = points.clone()
+    out[..., 0] = width - out[..., 0]
+    return out

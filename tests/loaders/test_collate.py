@@ -1,0 +1,31 @@
+import torch
+
+from truebox.loaders import FrameDataset, collate_frames, concat_objects
+
+
+def test_collate_stacks_same_size_images_and_keeps_targets(dataset_dir):
+    ds = FrameDataset(dataset_dir[0], "train")
+    batch = [ds[i] for i in range(6)]
+    images, targets = collate_frames(batch)
+    assert images.shape == (6, 3, 96, 128) and type(images) is torch.Tensor
+    assert [len(t["boxes"]) for t in targets] == [len(b[1]["boxes"]) for b in batch]
+    small = [(b[0][:, :50], b[1]) for b in batch[:2]]
+    images, _ = collate_frames(small + batch[2:4])
+    assert isinstance(images, list) and images[0].shape == (3, 50, 128)
+
+
+def test_collate_labels_only_and_encoded(dataset_dir):
+    images, targets = collate_frames([FrameDataset(dataset_dir[0], "train", images=False)[i] for i in range(3)])
+    assert images is None and len(targets) == 3
+    images, _ = collate_frames([FrameDataset(dataset_dir[0], "train", decode=False)[i] for i in range(3)])
+    assert isinstance(images, list) and all(im.dim() == 1 for im in images)
+
+
+def test_concat_objects_indexes_the_batch(dataset_dir):
+    ds = FrameDataset(dataset_dir[0], "train", images=False)
+    targets = [ds[i][1] for i in range(8)]
+    out = concat_objects(targets)
+    counts = [len(t["labels"]) for t in targets]
+    assert out["boxes"].shape == (sum(counts), 4) and out["cuboids"].shape == (sum(counts), 8, 2)
+    assert out["batch_index"].tolist() == [i for i, c in enumerate(counts) for _ in range(c)]
+    assert torch.equal(out["speed_mps"], torch.cat([t["speed_mps"] for t in targets]))
