@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-SMALL = dict(size=(640, 360), seconds=2.5, fps=30.0, roadside_size=(640, 360), preset="veryfast")
+SMALL = dict(size=(640, 360), seconds=2.5, fps=30.0, roadside_size=(640, 360), preset="veryfast", threads=1)
 
 
 def realdata_dir() -> Path:

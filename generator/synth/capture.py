@@ -172,6 +172,7 @@ def render_capture(
     dropped_frames: float = 0.0,
     realdata: Path | str | None = None,
     progress: bool = False,
+    threads: int | None = None,
     **overrides,
 ) -> Path:
     """Render a synthetic capture into ``out_dir``; return the path of its ``capture.json``.
@@ -187,8 +188,22 @@ def render_capture(
         gps: write the GPS log of the vehicle carrying the receiver.
         dropped_frames: probability that a drone frame is dropped (its PTS stays a gap).
         realdata: the VCI-DUT folder for replay (else env TRUEBOX_REALDATA, else the shared copy).
+        threads: OpenCV and x264 threads while rendering (None: leave their defaults);
+            1 keeps a shared machine responsive and costs the least CPU time.
         overrides: further :class:`ScenarioConfig` fields (``n_vehicles``, ``clip``, ``roadside_size``...).
     """
+    if threads is not None and threads < 1:
+        raise ValueError(f"threads: expected a positive count, got {threads}")
+    previous = cv2.getNumThreads()
+    if threads is not None:
+        cv2.setNumThreads(int(threads))
+    try:
+        return _render(scenario, Path(out_dir), seed, seconds, size, gsd, fps, roadside, gps, dropped_frames, realdata, progress, threads, overrides)
+    finally:
+        cv2.setNumThreads(previous)
+
+
+def _render(scenario, out, seed, seconds, size, gsd, fps, roadside, gps, dropped_frames, realdata, progress, threads, overrides) -> Path:
     if not 0.0 <= dropped_frames < 0.5:
         raise ValueError(f"dropped_frames: expected a probability in [0, 0.5), got {dropped_frames}")
     if seed < 0:
@@ -206,7 +221,6 @@ def render_capture(
         if not fps > 0:
             raise ValueError(f"fps: expected a positive frame rate, got {fps}")
         cfg = dataclasses.replace(cfg, fps=float(fps))
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     scene = build_scene(cfg, rng, realdata_root(realdata) if cfg.name == "replay" else None)
@@ -271,7 +285,7 @@ def render_capture(
         from tqdm import tqdm
 
         it = tqdm(it, desc="drone", unit="frame")
-    with VideoSink(out / "drone.mp4", size, cfg.fps, crf=cfg.crf, preset=cfg.preset) as sink:
+    with VideoSink(out / "drone.mp4", size, cfg.fps, crf=cfg.crf, preset=cfg.preset, threads=threads) as sink:
         for j, i in enumerate(it):
             if dropped[i]:
                 continue
@@ -298,7 +312,7 @@ def render_capture(
     }
 
     if roadside:
-        doc["roadside"] = _render_roadside(rng, scene, cfg, canvas, drone, cloud, looks, out)
+        doc["roadside"] = _render_roadside(rng, scene, cfg, canvas, drone, cloud, looks, out, threads)
     if gps and scene.gps_track_id is not None and scene.gps_point is not None:
         v = next(x for x in scene.vehicles if x.track_id == scene.gps_track_id)
         noise = GpsNoise(offset_m=tuple(rng.normal(0, 0.15, 2)), clock_offset_s=float(rng.uniform(-0.2, 0.2)))
@@ -327,7 +341,7 @@ def _ground_section(scene: Scene, size: tuple[int, int]) -> dict:
     return {"control_points": [[round(float(a), 6) for a in (*p, *g)] for p, g in zip(uv, xy)]}
 
 
-def _render_roadside(rng, scene: Scene, cfg: ScenarioConfig, canvas: WorldCanvas, drone: DroneRenderer, cloud, looks, out: Path) -> dict:
+def _render_roadside(rng, scene: Scene, cfg: ScenarioConfig, canvas: WorldCanvas, drone: DroneRenderer, cloud, looks, out: Path, threads=None) -> dict:
     cam = _roadside_camera(rng, scene, cfg.roadside_size)
     offset = float(rng.uniform(-0.3, 0.3))
     H_ground_from_plate = np.linalg.inv(scene.H_plate_from_ground)
@@ -335,7 +349,7 @@ def _render_roadside(rng, scene: Scene, cfg: ScenarioConfig, canvas: WorldCanvas
     renderer = RoadsideRenderer(cam, canvas, drone, cloud)
     n = max(int(np.floor(cfg.seconds * cfg.roadside_fps)), 1)
     noise_rng = np.random.default_rng(rng.integers(2**63))
-    with VideoSink(out / "roadside.mp4", cam.size, cfg.roadside_fps, crf=cfg.crf + 2, preset=cfg.preset) as sink:
+    with VideoSink(out / "roadside.mp4", cam.size, cfg.roadside_fps, crf=cfg.crf + 2, preset=cfg.preset, threads=threads) as sink:
         for j in range(n):
             t = j / cfg.roadside_fps - offset  # drone clock
             poses = []

@@ -160,6 +160,15 @@ class DroneRenderer:
         self.sun = np.asarray(sun_offset_per_m, dtype=np.float64)
         self.cloud = cloud
         self.noise_sigma = noise_sigma
+        self._sprites: dict[int, np.ndarray] = {}
+
+    def _sprite_for(self, look: VehicleLook) -> np.ndarray:
+        """The look's sprite, pre-blurred once to the plate resolution (no aliasing when minified)."""
+        key = id(look)
+        if key not in self._sprites:
+            k = look.m_per_px / self.m_per_px
+            self._sprites[key] = cv2.GaussianBlur(look.sprite, (0, 0), 0.5 / k) if k < 0.7 else look.sprite
+        return self._sprites[key]
 
     def shadow_rect(self, p: Pose) -> tuple[int, int, int, int] | None:
         corners = box_corners(p.xy_m[None], p.yaw_rad, p.length_m + 0.6, p.width_m + 0.6)[0]
@@ -210,13 +219,7 @@ class DroneRenderer:
         cx, cy = p.look.centre_px
         mx = (a / p.look.m_per_px + cx).astype(np.float32)
         my = (cy - b / p.look.m_per_px).astype(np.float32)
-        # the sprite is sampled with a pre-blur matched to the plate resolution
-        k = p.look.m_per_px / mpp
-        sprite = p.look.sprite
-        if k < 0.7:
-            sigma = 0.5 / k
-            sprite = cv2.GaussianBlur(sprite, (0, 0), sigma)
-        col = cv2.remap(sprite, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+        col = cv2.remap(self._sprite_for(p.look), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
         img *= (1.0 - alpha)[..., None]
         img += col * alpha[..., None]
 

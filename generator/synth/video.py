@@ -33,9 +33,10 @@ class VideoSink:
         fps: nominal frame rate; frame ``i`` has PTS ``i`` in units of ``1 / fps``.
         crf: x264 constant rate factor (18 is visually near-lossless, like a drone's high bitrate).
         preset: x264 preset.
+        threads: encoder threads (None: x264's choice).
     """
 
-    def __init__(self, path: Path | str, size: tuple[int, int], fps: float, crf: int = 18, preset: str = "medium"):
+    def __init__(self, path: Path | str, size: tuple[int, int], fps: float, crf: int = 18, preset: str = "medium", threads: int | None = None):
         self.path = Path(path)
         self.size = (int(size[0]), int(size[1]))
         if self.size[0] % 2 or self.size[1] % 2:
@@ -43,6 +44,7 @@ class VideoSink:
         self.rate = fps_fraction(fps)
         self.crf = crf
         self.preset = preset
+        self.threads = threads
         self._tmp = self.path.with_name(f".{self.path.name}.part")
         self._container = None
         self._stream = None
@@ -60,6 +62,8 @@ class VideoSink:
         s.pix_fmt = "yuv420p"
         s.time_base = 1 / self.rate
         s.options = {"crf": str(self.crf), "preset": self.preset}
+        if self.threads:
+            s.options = {**s.options, "threads": str(int(self.threads))}
         self._stream = s
         return self
 

@@ -10,7 +10,7 @@ from truebox.generator.spec import load_spec
 from truebox.generator.synth import load_truth, load_truth_frames, render_capture
 from truebox.schemas import tracks as T
 
-TINY = dict(size=(192, 108), seconds=0.6, fps=20.0, roadside=False, gps=False, preset="ultrafast")
+TINY = dict(size=(192, 108), seconds=0.6, fps=20.0, roadside=False, gps=False, preset="ultrafast", threads=1)
 
 
 @pytest.mark.parametrize("fixture", ["synth_capture_small", "synth_random_small"])
@@ -210,7 +210,7 @@ def test_truth_metadata_records_seed(synth_capture_small):
 def test_tree_canopy_marks_the_truck_occluded(tmp_path):
     # late in the mcity story the truck drives south under the canopy that overhangs the exit lane
     path = render_capture("mcity", tmp_path, seed=2, start_s=10.0, size=(384, 216), seconds=1.5, fps=10.0,
-                          roadside=False, gps=False, preset="ultrafast")  # fmt: skip
+                          roadside=False, gps=False, preset="ultrafast", threads=1)  # fmt: skip
     tb = load_truth(path).to_pandas()
     truck, car = tb[tb[T.CLASS] == "truck"], tb[tb[T.CLASS] == "car"]
     assert truck[T.OCCLUDED].any()

@@ -13,7 +13,7 @@ from truebox.schemas import tracks as T
 
 def test_replay_follows_the_real_tracks(tmp_path):
     root = realdata_dir()
-    path = render_capture("replay:intersection_04", tmp_path, seed=1, seconds=1.0, size=(420, 336), roadside=False, gps=True, preset="ultrafast")
+    path = render_capture("replay:intersection_04", tmp_path, seed=1, seconds=1.0, size=(420, 336), roadside=False, gps=True, preset="ultrafast", threads=1)
     spec = load_spec(path)
     ratio = float((root / "ratios" / "intersection_04_ratio_pixel2meter.txt").read_text().split()[0])
     assert spec.ground.px_per_m == pytest.approx(ratio * 420 / 838)
