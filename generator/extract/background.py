@@ -19,7 +19,7 @@ import numpy as np
 from truebox.generator.extract.stabilize import valid_mask_for, warp_to_plate
 from truebox.generator.extract.types import Frame, Registration
 
-__all__ = ["BackgroundModel", "local_gain"]
+__all__ = ["BackgroundModel", "local_gain", "neutral_fill"]
 
 
 @dataclass(frozen=True)
@@ -113,18 +113,24 @@ class BackgroundModel:
         return cls(image=image, valid=valid, source="median", n_samples=len(stack))
 
 
-def local_gain(frame: np.ndarray, background: np.ndarray, valid: np.ndarray, window_px: int) -> np.ndarray:
+def local_gain(
+    frame: np.ndarray, background: np.ndarray, valid: np.ndarray, window_px: int, fine_window_px: int | None = None
+) -> np.ndarray:
     """Per-pixel, per-channel illumination ratio frame / background.
 
     The log ratio is median filtered over a square of ``window_px`` (choose it wider
     than twice any vehicle: a vehicle then covers less than half of every window and
-    does not move the median), which keeps the sharp edge of a cloud shadow.
+    does not move the median), which keeps the sharp edge of a cloud shadow. With
+    ``fine_window_px``, a second, finer median follows smaller shadow structure:
+    pixels that disagree with the coarse gain (vehicles) are replaced by it first,
+    so they cannot bias the finer window.
 
     Args:
         frame: ``(h, w, 3)`` float32 or uint8 frame on the plate grid (any scale).
         background: ``(h, w, 3)`` same grid.
-        valid: ``(h, w)`` bool, pixels to trust; others count as ratio 1.
+        valid: ``(h, w)`` bool, pixels to trust; the others do not move the medians.
         window_px: median window side, pixels of this grid.
+        fine_window_px: optional second, smaller window.
 
     Returns:
         ``(h, w, 3)`` float32 gain, so that ``frame / gain`` matches the background's lighting.
@@ -134,8 +140,30 @@ def local_gain(frame: np.ndarray, background: np.ndarray, valid: np.ndarray, win
     if f.shape != b.shape or f.ndim != 3:
         raise ValueError(f"frame and background: expected equal (h, w, 3) shapes, got {f.shape} and {b.shape}")
     lr = np.log((f + 8.0) / (b + 8.0))
-    lr[~valid] = 0.0
     code = np.clip(128.0 + 64.0 * lr, 0, 255).astype(np.uint8)
-    k = max(3, int(window_px) | 1)
-    med = cv2.medianBlur(code, k) if k <= 255 else code
+    neutral_fill(code, valid)
+    med = _median(code, window_px)
+    if fine_window_px:
+        off = np.abs(code.astype(np.int16) - med.astype(np.int16)).max(axis=2) > 10  # > ~15 % off the coarse gain
+        off = cv2.dilate(off.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & valid
+        code[off] = med[off]
+        med = _median(code, fine_window_px)
     return np.exp((med.astype(np.float32) - 128.0) / 64.0)
+
+
+def neutral_fill(code: np.ndarray, valid: np.ndarray) -> None:
+    """Set the unknown pixels of a uint8 image to 0 and 255 on a checkerboard, in place.
+
+    A median over any window then stays the median of the known pixels in it (the
+    unknown ones add as many values above as below), so borders do not pull it.
+    """
+    bad = ~valid
+    if bad.any():
+        yy, xx = np.nonzero(bad)
+        code[yy, xx] = np.where((yy + xx) % 2 == 0, 0, 255).astype(np.uint8)[:, None] if code.ndim == 3 else np.where((yy + xx) % 2 == 0, 0, 255)
+
+
+def _median(code: np.ndarray, window_px: int) -> np.ndarray:
+    k = max(3, int(window_px) | 1)
+    k = min(k, 255, (min(code.shape[:2]) // 2) * 2 - 1) if min(code.shape[:2]) > 3 else 1
+    return cv2.medianBlur(code, k) if k >= 3 else code

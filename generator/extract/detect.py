@@ -25,7 +25,7 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
-from truebox.generator.extract.background import BackgroundModel, local_gain
+from truebox.generator.extract.background import BackgroundModel, local_gain, neutral_fill
 from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
 from truebox.generator.spec import VehicleClass
@@ -65,6 +65,11 @@ class MotionDetector:
         low_ratio: growing threshold as a fraction of the seed threshold.
         min_diff: floor of the seed threshold, grey levels.
         gain_window_m: median window of the illumination normalisation, metres.
+        fine_gain_window_m: its second, finer window (vehicles masked out first).
+        blur_m: Gaussian sigma applied to the background (a single image whose noise
+            would otherwise be in every difference), metres.
+        blur_frame: blur the frames the same way (keeps compression and sensor noise out;
+            blobs grow by about the blur).
         core_fraction: the opening disc's diameter as a fraction of the narrowest
             vehicle width.
         min_fill: smallest blob area / area of its oriented bounding rectangle.
@@ -87,6 +92,9 @@ class MotionDetector:
         low_ratio: float = 0.5,
         min_diff: float = 14.0,
         gain_window_m: float = 9.0,
+        fine_gain_window_m: float = 4.0,
+        blur_m: float = 0.12,
+        blur_frame: bool = True,
         core_fraction: float = 0.55,
         min_fill: float = 0.5,
         size_fraction: float = 0.6,
@@ -110,6 +118,7 @@ class MotionDetector:
         self._sx = self.work_size[0] / wp
         self._sy = self.work_size[1] / hp
         work_px_per_m = self.scale / mpp
+        self._work_m_per_px = 1.0 / work_px_per_m
         self.min_length_m = min(c.min_length_m for c in classes.values())
         self.min_width_m = min(c.min_width_m for c in classes.values())
         self.max_length_m = max(c.max_length_m for c in classes.values())
@@ -120,13 +129,20 @@ class MotionDetector:
         self.size_fraction = float(size_fraction)
         self.ghost_ratio = float(ghost_ratio)
         self.ghost_frames = int(ghost_frames)
-        self._close = _disc(0.3 * work_px_per_m)
+        self._close = _disc(0.2 * work_px_per_m)
         self._core = _disc(core_fraction * self.min_width_m * work_px_per_m)
         self._core_r = int(np.ceil(core_fraction * self.min_width_m * work_px_per_m / 2.0)) + 1
         self._restore = _disc(2 * self._core_r + 1)
+        self._strong_open = _disc(0.4 * work_px_per_m)
         self._gain_scale = min(1.0, 2.0 / work_px_per_m)  # gain estimated at about 2 px/m
         self._gain_window = int(round(gain_window_m * work_px_per_m * self._gain_scale))
-        self._bg = cv2.resize(background.image, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        # The plate's own sensor noise would be in every difference: smooth it away.
+        self.blur_px = max(1e-3, blur_m * work_px_per_m)
+        self.blur_frame = blur_frame
+        self._bg = cv2.GaussianBlur(
+            cv2.resize(background.image, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32), (5, 5), self.blur_px
+        )
+        self._fine_window = int(round(fine_gain_window_m * work_px_per_m * min(1.0, 2.0 / work_px_per_m)))
         self._update_range()
         valid = background.valid.astype(np.uint8)
         if roi is not None:
@@ -160,6 +176,8 @@ class MotionDetector:
                 f"frame {index}: plate_image has shape {img.shape}, expected ({self.plate_size[1]}, {self.plate_size[0]}, 3)"
             )
         f = cv2.resize(img, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        if self.blur_frame:
+            f = cv2.GaussianBlur(f, (5, 5), self.blur_px)
         valid = self._static_valid.copy()
         if valid_mask is not None:
             vm = np.asarray(valid_mask)
@@ -181,9 +199,7 @@ class MotionDetector:
         c0, c1, c2 = cv2.split(over)
         diff = cv2.max(cv2.max(cv2.max(c0, c1), c2), 0.0)
         diff[~valid] = 0.0
-        sub = diff[1::3, 1::3][valid[1::3, 1::3]]
-        sigma = 1.4826 * float(np.partition(sub, sub.size // 2)[sub.size // 2]) if sub.size else 0.0
-        hi = max(self.k_sigma * sigma, self.min_diff)
+        hi = np.maximum(self.k_sigma * self._noise_map(diff, valid), self.min_diff)
         lo = self.low_ratio * hi
         fg = self._segment(diff, hi, lo)
         blobs = self._measure(fg, fn, bg, valid, index, time_s)
@@ -197,9 +213,27 @@ class MotionDetector:
         fs = cv2.resize(f, gsize, interpolation=cv2.INTER_AREA)
         bs = cv2.resize(self._bg, gsize, interpolation=cv2.INTER_AREA)
         vs = cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool)
-        gain = local_gain(fs, bs, vs, self._gain_window)
+        gain = local_gain(fs, bs, vs, self._gain_window, self._fine_window)
         gain = cv2.resize(gain, self.work_size, interpolation=cv2.INTER_LINEAR)
         return cv2.divide(f, gain), self._bg
+
+    def _noise_map(self, diff: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Robust local noise level of the difference (1.4826 x local median), same grid.
+
+        Estimated on the coarse grid over the illumination window, so textured
+        ground (grass, gravel) gets a higher threshold than smooth asphalt and a
+        vehicle (under half of any window) does not raise its own threshold.
+        """
+        gs = self._gain_scale
+        gsize = (max(4, int(round(self.work_size[0] * gs))), max(4, int(round(self.work_size[1] * gs))))
+        small = cv2.resize(diff, gsize, interpolation=cv2.INTER_AREA)
+        code = np.clip(small * 8.0, 0, 255).astype(np.uint8)
+        neutral_fill(code, cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool))
+        k = max(3, self._gain_window | 1)
+        k = min(k, 255, (min(gsize) // 2) * 2 - 1)
+        med = cv2.medianBlur(code, k) if k >= 3 else code
+        sigma = cv2.resize(med.astype(np.float32) / 8.0 * 1.4826, self.work_size, interpolation=cv2.INTER_LINEAR)
+        return sigma
 
     def _segment(self, diff: np.ndarray, hi: float, lo: float) -> np.ndarray:
         low = (diff > lo).astype(np.uint8)
@@ -215,10 +249,50 @@ class MotionDetector:
         core = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._core)
         # Restore what the opening shaved off a vehicle (corners, mirrors) but no
         # farther than the disc reaches, so passers-by do not join it.
-        return cv2.dilate(core, self._restore) & fg
+        fg = cv2.dilate(core, self._restore) & fg
+        return self._split(fg, diff, hi)
+
+    def _split(self, fg: np.ndarray, diff: np.ndarray, hi: np.ndarray | float) -> np.ndarray:
+        """Cut blobs that hold two or more vehicle-sized cores of strong difference.
+
+        Vehicles side by side or nose to tail are joined only by the weak blur
+        between them; each strong core that could be a vehicle on its own becomes a
+        marker, every blob pixel goes to its nearest marker, and a line is cut
+        between pixels of different markers.
+        """
+        strong = cv2.morphologyEx(((diff > hi) & (fg > 0)).astype(np.uint8), cv2.MORPH_OPEN, self._strong_open)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(strong, connectivity=4)
+        if n <= 2:
+            return fg
+        min_len = self.size_fraction * self.min_length_m / self._work_m_per_px
+        min_wid = self.size_fraction * self.min_width_m / self._work_m_per_px
+        markers = np.zeros(n, bool)
+        for i in range(1, n):
+            if stats[i, cv2.CC_STAT_AREA] < min_len * min_wid:
+                continue
+            x, y, w, h = stats[i, :4]
+            ys, xs = np.nonzero(lab[y : y + h, x : x + w] == i)
+            (_, _), (rw, rh), _ = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
+            markers[i] = max(rw, rh) + 1 >= min_len and min(rw, rh) + 1 >= min_wid
+        if markers.sum() < 2:
+            return fg
+        seeds = markers[lab]
+        # nearest marker of every pixel (labels of the zero pixels' components)
+        _, near = cv2.distanceTransformWithLabels((~seeds).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_CCOMP)
+        # only blobs that hold two markers are cut
+        nb, blob = cv2.connectedComponents(fg, connectivity=8)
+        per_blob = np.zeros(nb, np.int64)
+        np.add.at(per_blob, np.unique(blob[seeds] * (1 << 20) + near[seeds]) >> 20, 1)
+        multi = per_blob[blob] >= 2
+        cut = np.zeros_like(fg, bool)
+        cut[:, :-1] |= near[:, :-1] != near[:, 1:]
+        cut[:-1, :] |= near[:-1, :] != near[1:, :]
+        out = fg.copy()
+        out[cut & multi & (fg > 0)] = 0
+        return out
 
     def _measure(self, fg: np.ndarray, fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, index: int, time_s: float) -> Blobs:
-        n, lab, stats, cents = cv2.connectedComponentsWithStats(fg, connectivity=8)
+        n, lab, stats, cents = cv2.connectedComponentsWithStats(fg, connectivity=4)  # 4: the cuts of _split are 4-connected
         if n <= 1:
             self._ghost_hist = []
             return Blobs.empty(index, time_s)
@@ -228,7 +302,6 @@ class MotionDetector:
         wp, hp = self.plate_size
         keep_boxes, keep_masks, areas, lengths, widths, edges, centroids = [], [], [], [], [], [], []
         ghosts: list[np.ndarray] = []
-        gray_f = gray_b = None
         for i in range(1, n):
             x, y, w, h, area = (int(v) for v in stats[i])
             crop = lab[y : y + h, x : x + w] == i
@@ -250,10 +323,7 @@ class MotionDetector:
                 continue
             if fill < self.min_fill:
                 continue
-            if gray_f is None:
-                gray_f = cv2.cvtColor(np.clip(fn, 0, 255).astype(np.uint8), cv2.COLOR_BGR2GRAY)
-                gray_b = cv2.cvtColor(bg.astype(np.uint8), cv2.COLOR_BGR2GRAY)
-            if self._is_ghost(gray_f, gray_b, lab, i, (x, y, w, h)):
+            if self._is_ghost(fn, bg, lab, i, (x, y, w, h)):
                 ghosts.append(lab == i)
                 continue
             u0 = int(np.floor(x / sx))
@@ -283,7 +353,7 @@ class MotionDetector:
             centroid_px=np.asarray(centroids, np.float64),
         )
 
-    def _is_ghost(self, gray_f: np.ndarray, gray_b: np.ndarray, lab: np.ndarray, i: int, box: tuple[int, int, int, int]) -> bool:
+    def _is_ghost(self, frame: np.ndarray, background: np.ndarray, lab: np.ndarray, i: int, box: tuple[int, int, int, int]) -> bool:
         """True when the blob's outline is an edge of the background rather than of the frame.
 
         Edge strength is the smoothed gradient along the outline above the texture
@@ -300,12 +370,19 @@ class MotionDetector:
         if not band.any() or not ring.any():
             return False
 
-        def excess(g: np.ndarray) -> float:
+        def edges(g: np.ndarray) -> np.ndarray:
             c = cv2.GaussianBlur(g[y0:y1, x0:x1].astype(np.float32), (5, 5), 1.2)
             mag = np.hypot(cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3))
-            return max(0.0, float(mag[band].mean()) - float(np.median(mag[ring])))
+            if mag.ndim == 3:  # colour edges: a red car on grey asphalt has little grey-level edge
+                mag = mag.max(axis=2)
+            return mag
 
-        e_f, e_b = excess(gray_f), excess(gray_b)
+        # The texture level comes from the background's ring only: a neighbouring
+        # vehicle in the frame's ring must not hide this blob's own edges.
+        m_f, m_b = edges(frame), edges(background)
+        floor = float(np.median(m_b[ring]))
+        e_f = max(0.0, float(m_f[band].mean()) - floor)
+        e_b = max(0.0, float(m_b[band].mean()) - floor)
         return e_b > 4.0 and e_f < self.ghost_ratio * e_b
 
     def _update_range(self) -> None:

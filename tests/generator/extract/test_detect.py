@@ -27,11 +27,14 @@ def _road(seed=0) -> np.ndarray:
 def _car(img, centre, length_m, width_m, angle_deg, colour):
     rect = (centre, (length_m * PPM, width_m * PPM), angle_deg)
     cv2.fillConvexPoly(img, np.round(cv2.boxPoints(rect)).astype(np.int32), colour)
-    # windscreen: a dark band across the body, the kind of hole the fill must close
     a = np.deg2rad(angle_deg)
-    c = np.array(centre) + 0.8 * PPM * np.array([np.cos(a), np.sin(a)])
-    wind = (tuple(c), (0.5 * PPM, 0.8 * width_m * PPM), angle_deg)
-    cv2.fillConvexPoly(img, np.round(cv2.boxPoints(wind)).astype(np.int32), (105, 105, 105))
+    ahead = np.array([np.cos(a), np.sin(a)])
+    # dark windscreen glass across the body
+    wind = (tuple(np.array(centre) + 0.8 * PPM * ahead), (0.5 * PPM, 0.8 * width_m * PPM), angle_deg)
+    cv2.fillConvexPoly(img, np.round(cv2.boxPoints(wind)).astype(np.int32), (40, 40, 45))
+    # a road-coloured sunroof: a hole the fill must close
+    roof = (tuple(np.array(centre) - 0.5 * PPM * ahead), (0.4 * PPM, 0.4 * PPM), angle_deg)
+    cv2.fillConvexPoly(img, np.round(cv2.boxPoints(roof)).astype(np.int32), (105, 105, 105))
 
 
 def _noisy(img, rng, sigma=2.0):
@@ -55,14 +58,15 @@ def test_vehicles_found_and_measured_in_metres():
     blobs = _detector(plate).detect(_noisy(frame, rng), 3, 0.3)
     assert len(blobs) == 2 and blobs.frame == 3 and blobs.time_s == 0.3
     order = np.argsort(blobs.length_m)
-    assert blobs.length_m[order] == pytest.approx([4.5, 12.0], abs=0.6)
-    assert blobs.width_m[order] == pytest.approx([1.8, 2.5], abs=0.5)
-    assert blobs.area_m2[order[0]] == pytest.approx(4.5 * 1.8, rel=0.2)
+    # blob extents include the edge blur, about 0.2 m on each side
+    assert blobs.length_m[order] == pytest.approx([4.9, 12.4], abs=0.5)
+    assert blobs.width_m[order] == pytest.approx([2.2, 2.9], abs=0.4)
+    assert blobs.area_m2[order[0]] == pytest.approx(4.9 * 2.2, rel=0.2)
     u0, v0, u1, v1 = blobs.boxes_xyxy[order[0]]
     assert u0 <= 200 - 18 and u1 >= 200 + 18 and v0 <= 110 and v1 >= 130
     m = blobs.masks[order[0]]
     assert m.shape == (int(v1 - v0), int(u1 - u0)) and m.dtype == bool
-    assert m.sum() == pytest.approx(4.5 * 1.8 * PPM * PPM, rel=0.25)
+    assert m.sum() == pytest.approx(4.9 * 2.2 * PPM * PPM, rel=0.25)
     assert not blobs.touches_edge.any()
 
 

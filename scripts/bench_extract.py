@@ -1,0 +1,216 @@
+"""Benchmark of the extraction front half (decode, stabilise, detect) on synthetic captures.
+
+Prints, in one run:
+  * registration RMS (plate px) against the true frame -> plate homography, over a
+    grid on the frame's road area, per capture;
+  * detection recall over fully visible vehicle-frames and precision over blobs, per
+    capture (synthetic scenarios and replay captures of every VCI-DUT clip);
+  * throughput of decode only vs decode + stabilise + detect on the same H.264 file,
+    and their ratio.
+
+Captures are rendered with ``truebox.generator.synth.render_capture`` into --work
+(kept and reused between runs).
+
+    .venv/bin/python scripts/bench_extract.py --work /tmp/bench --size 3840x2160 --seconds 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n, 4) x (m, 4) xyxy -> (n, m) IoU."""
+    if a.size == 0 or b.size == 0:
+        return np.zeros((a.shape[0], b.shape[0]))
+    x0 = np.maximum(a[:, None, 0], b[None, :, 0])
+    y0 = np.maximum(a[:, None, 1], b[None, :, 1])
+    x1 = np.minimum(a[:, None, 2], b[None, :, 2])
+    y1 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-9)
+
+
+def _greedy(iou: np.ndarray, thr: float) -> list[tuple[int, int]]:
+    pairs = []
+    if iou.size == 0:
+        return pairs
+    order = np.dstack(np.unravel_index(np.argsort(-iou, axis=None), iou.shape))[0]
+    used_a, used_b = set(), set()
+    for i, j in order:
+        if iou[i, j] < thr:
+            break
+        if i in used_a or j in used_b:
+            continue
+        used_a.add(i)
+        used_b.add(j)
+        pairs.append((int(i), int(j)))
+    return pairs
+
+
+def evaluate_capture(spec_path: Path, iou_thr: float = 0.3, max_frames: int | None = None) -> dict:
+    """Registration error and detection recall / precision of one synthetic capture."""
+    import pyarrow.parquet as pq
+
+    from truebox.generator.extract.front import iter_detections
+    from truebox.generator.geometry import apply_homography
+    from truebox.generator.spec import load_spec
+
+    spec = load_spec(spec_path)
+    root = spec_path.parent
+    frames_t = pq.read_table(root / "truth_frames.parquet").to_pydict()
+    H_true = {f: np.asarray(h).reshape(3, 3) for f, h in zip(frames_t["frame"], frames_t["H_plate_from_frame"])}
+    truth = pq.read_table(root / "truth.parquet", columns=["frame", "track_id", "corners_px", "visible"]).to_pydict()
+    by_frame: dict[int, list[tuple[np.ndarray, bool]]] = {}
+    for f, c, vis in zip(truth["frame"], truth["corners_px"], truth["visible"]):
+        by_frame.setdefault(int(f), []).append((np.asarray(c).reshape(4, 2), bool(vis)))
+    reg_err, n_bad = [], 0
+    tp = fn = fp = 0
+    n_frames = 0
+    t0 = time.perf_counter()
+    grid = None
+    for d in iter_detections(spec, progress=False):
+        n_frames += 1
+        if grid is None:
+            h, w = d.frame.image.shape[:2]
+            gu, gv = np.meshgrid(np.linspace(0.05 * w, 0.95 * w, 24), np.linspace(0.05 * h, 0.95 * h, 14))
+            grid = np.stack([gu.ravel(), gv.ravel()], 1)
+        if not d.registration.ok:
+            n_bad += 1
+            continue
+        Ht = H_true[d.frame.index]
+        e = apply_homography(d.registration.H_plate_from_frame, grid) - apply_homography(Ht, grid)
+        reg_err.append(float(np.sqrt(np.mean(np.sum(e**2, axis=1)))))
+        vehicles = by_frame.get(d.frame.index, [])
+        boxes_t = np.array([[c[:, 0].min(), c[:, 1].min(), c[:, 0].max(), c[:, 1].max()] for c, _ in vehicles]).reshape(-1, 4)
+        vis = np.array([v for _, v in vehicles], bool)
+        # fully visible also means inside the part of the plate this frame covers
+        if vehicles:
+            vm = d.valid_mask
+            for k, (c, _) in enumerate(vehicles):
+                iu = np.clip(np.round(c[:, 0]).astype(int), 0, vm.shape[1] - 1)
+                iv = np.clip(np.round(c[:, 1]).astype(int), 0, vm.shape[0] - 1)
+                vis[k] &= bool(vm[iv, iu].all())
+        pairs = _greedy(_box_iou(boxes_t, d.blobs.boxes_xyxy), iou_thr)
+        matched_t = {i for i, _ in pairs}
+        matched_b = {j for _, j in pairs}
+        tp += sum(1 for i in matched_t if vis[i])
+        fn += int(vis.sum()) - sum(1 for i in matched_t if vis[i])
+        # a blob that overlaps any truth box (visible or not) is not a false detection
+        iou_any = _box_iou(d.blobs.boxes_xyxy, boxes_t)
+        for j in range(len(d.blobs)):
+            if j not in matched_b and not (iou_any[j] > 0.05).any():
+                fp += 1
+        if max_frames and n_frames >= max_frames:
+            break
+    wall = time.perf_counter() - t0
+    n_blobs = tp + fp
+    return {
+        "frames": n_frames,
+        "unregistered": n_bad,
+        "reg_rms_px": float(np.sqrt(np.mean(np.square(reg_err)))) if reg_err else float("nan"),
+        "reg_worst_px": float(np.max(reg_err)) if reg_err else float("nan"),
+        "recall": tp / max(1, tp + fn),
+        "precision": (n_blobs - fp) / max(1, n_blobs),
+        "tp": tp,
+        "fn": fn,
+        "fp": fp,
+        "fps": n_frames / wall,
+    }
+
+
+def throughput(spec_path: Path, max_frames: int) -> tuple[float, float]:
+    """Frames per second of decode only and of decode + stabilise + detect, same file, same run."""
+    from truebox.generator.extract.frames import FrameSource
+    from truebox.generator.extract.front import iter_detections
+    from truebox.generator.spec import load_spec
+
+    spec = load_spec(spec_path)
+    src = FrameSource(spec.drone.video, fps=spec.fps)
+    t0 = time.perf_counter()
+    n_dec = 0
+    for f in src:
+        n_dec += 1
+        if n_dec >= max_frames:
+            break
+    dec = n_dec / (time.perf_counter() - t0)
+    stream = iter_detections(spec, progress=False)
+    first = next(stream)  # set-up (plate features, first full registration) is not throughput
+    del first
+    t0 = time.perf_counter()
+    n = 0
+    for _ in stream:
+        n += 1
+        if n >= max_frames - 1:
+            break
+    stream.close()
+    full = n / (time.perf_counter() - t0)
+    return dec, full
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", type=Path, required=True, help="folder for rendered captures (reused)")
+    ap.add_argument("--size", default="3840x2160", help="synthetic frame size WxH")
+    ap.add_argument("--seconds", type=float, default=1.0)
+    ap.add_argument("--fps", type=float, default=None, help="drone fps of the synthetic captures (default: preset)")
+    ap.add_argument("--scenarios", default="mcity,random")
+    ap.add_argument("--replay", default="all", help="'all', 'none' or comma-separated VCI-DUT clips")
+    ap.add_argument("--replay-seconds", type=float, default=2.0)
+    ap.add_argument("--speed-frames", type=int, default=120)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    from truebox.generator.synth import render_capture, realdata_root
+
+    size = tuple(int(x) for x in args.size.lower().split("x"))
+    args.work.mkdir(parents=True, exist_ok=True)
+    runs: list[tuple[str, Path]] = []
+    for name in [s for s in args.scenarios.split(",") if s]:
+        out = args.work / f"{name}-{size[0]}x{size[1]}-{args.seconds:g}s-seed{args.seed}"
+        spec = out / "capture.json"
+        if not spec.exists():
+            print(f"rendering {name} {size[0]}x{size[1]} {args.seconds:g} s ...", file=sys.stderr, flush=True)
+            spec = render_capture(name, out, seed=args.seed, size=size, seconds=args.seconds, fps=args.fps, roadside=False, gps=False)
+        runs.append((name, spec))
+    if args.replay != "none":
+        root = realdata_root()
+        clips = sorted(p.name.split("_background")[0] for p in (root / "backgrounds").glob("*_background_GSOC.png"))
+        if args.replay != "all":
+            clips = [c for c in clips if c in args.replay.split(",")]
+        for clip in clips:
+            out = args.work / f"replay-{clip}-{args.replay_seconds:g}s-seed{args.seed}"
+            spec = out / "capture.json"
+            if not spec.exists():
+                print(f"rendering replay:{clip} {args.replay_seconds:g} s ...", file=sys.stderr, flush=True)
+                spec = render_capture(f"replay:{clip}", out, seed=args.seed, seconds=args.replay_seconds, roadside=False, gps=False)
+            runs.append((f"replay:{clip}", spec))
+
+    print(f"{'capture':34s} {'frames':>6s} {'unreg':>5s} {'reg_rms_px':>10s} {'reg_worst':>9s} {'recall':>8s} {'precision':>9s} {'tp':>6s} {'fn':>5s} {'fp':>5s} {'fps':>6s}")
+    all_tp = all_fn = all_fp = 0
+    for name, spec in runs:
+        r = evaluate_capture(Path(spec))
+        all_tp, all_fn, all_fp = all_tp + r["tp"], all_fn + r["fn"], all_fp + r["fp"]
+        print(
+            f"{name:34s} {r['frames']:6d} {r['unregistered']:5d} {r['reg_rms_px']:10.4f} {r['reg_worst_px']:9.4f} "
+            f"{r['recall']:8.4f} {r['precision']:9.4f} {r['tp']:6d} {r['fn']:5d} {r['fp']:5d} {r['fps']:6.1f}",
+            flush=True,
+        )
+    print(f"{'ALL':34s} {'':6s} {'':5s} {'':10s} {'':9s} {all_tp / max(1, all_tp + all_fn):8.4f} {all_tp / max(1, all_tp + all_fp):9.4f}")
+    print("targets: reg_rms_px <= 0.1, recall >= 0.995, precision >= 0.995")
+    if runs:
+        name, spec = runs[0]
+        dec, full = throughput(Path(spec), args.speed_frames)
+        print(f"throughput on {name} ({size[0]}x{size[1]} H.264): decode only {dec:.1f} fps, decode+stabilise+detect {full:.1f} fps, ratio {full / dec:.3f} (target >= 0.9)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
