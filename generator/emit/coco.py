@@ -74,8 +74,8 @@ def keypoints_array(cuboid_px: np.ndarray, corners_cam: np.ndarray | None, width
     return out
 
 
-def segmentation_for(cuboid_px: np.ndarray, quad_px: np.ndarray, bbox_xyxy: np.ndarray, width: int, height: int) -> np.ndarray:
-    """``(k, 2)`` polygon of one object's silhouette inside the image, pixels.
+def segmentation_for(cuboid_px: np.ndarray, quad_px: np.ndarray, bbox_xyxy: np.ndarray, width: int, height: int) -> tuple[np.ndarray, float]:
+    """``(k, 2)`` polygon of one object's silhouette inside the image and its area, pixels.
 
     The convex hull of the projected cuboid clipped to the image; the clipped
     footprint when the cuboid is not finite; the box as a last resort.
@@ -92,9 +92,9 @@ def segmentation_for(cuboid_px: np.ndarray, quad_px: np.ndarray, bbox_xyxy: np.n
             continue
         area, poly = cv2.intersectConvexConvex(hull, rect)
         if area > 0 and poly is not None and poly.shape[0] >= 3:
-            return poly.reshape(-1, 2).astype(np.float64)
+            return poly.reshape(-1, 2).astype(np.float64), float(area)
     x0, y0, x1, y1 = (float(v) for v in bbox_xyxy)
-    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), max(0.0, (x1 - x0) * (y1 - y0))
 
 
 def _fixed(arr: pa.Array, shape: tuple[int, ...]) -> np.ndarray:
@@ -176,13 +176,13 @@ class CocoWriter:
         for i in range(m):
             r = int(parent[i])
             kp = [int(v) if j % 3 == 2 or v == 0 else v for j, v in enumerate(kps_list[i])]
-            seg = segmentation_for(cub[i], quad[i], bbox[i], int(W[i]), int(Hh[i]))
+            seg, area = segmentation_for(cub[i], quad[i], bbox[i], int(W[i]), int(Hh[i]))
             self.annotations.append({
                 "id": len(self.annotations) + 1,
                 "image_id": first_id + r,
                 "category_id": cats[i],
                 "bbox": xywh[i],
-                "area": _num(P.polygon_area(seg)),
+                "area": _num(area),
                 "iscrowd": 0,
                 "segmentation": [[v for xy in _rounded(seg) for v in xy]],
                 "keypoints": kp,

@@ -453,7 +453,7 @@ def _pool_init() -> None:
 
 
 def run_parts_local(tasks: Sequence[PartTask], workers: int, progress: bool) -> list[PartInfo | BaseException]:
-    """Build parts in this process (workers = 1) or a spawn process pool; errors are returned, not raised."""
+    """Build parts in this process (workers = 1) or a process pool; errors are returned, not raised."""
     from tqdm import tqdm
 
     results: list[PartInfo | BaseException] = [None] * len(tasks)  # type: ignore[list-item]
@@ -469,7 +469,17 @@ def run_parts_local(tasks: Sequence[PartTask], workers: int, progress: bool) -> 
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_pool_init) as pool:
+        # forkserver: the server imports the heavy modules once and forks each worker from a
+        # single-threaded process, so N workers do not pay N start-ups (and no threads are forked)
+        ctx = mp.get_context("forkserver") if "forkserver" in mp.get_all_start_methods() else mp.get_context("spawn")
+        if ctx.get_start_method() == "forkserver":
+            import importlib.util
+
+            labeller_module = tasks[0].options.labeller.partition(":")[0]
+            # pyarrow imports pandas on its first array when it is installed: do it once, here
+            extra = ["pandas"] if importlib.util.find_spec("pandas") is not None else []
+            ctx.set_forkserver_preload(["truebox.generator.emit.job", "cv2", *extra, labeller_module])
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_init) as pool:
             futures = {pool.submit(build_part, t): i for i, t in enumerate(tasks)}
             for fut in as_completed(futures):
                 i = futures[fut]

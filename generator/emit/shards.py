@@ -295,6 +295,7 @@ class ShardWriter:
         full = (data.num_rows // self.row_group_rows) * self.row_group_rows
         cut = data.num_rows if final else full
         for start in range(0, cut, self.row_group_rows):
+            # one chunk per row group, so the bytes never depend on how the rows arrived
             chunk = data.slice(start, min(self.row_group_rows, cut - start)).combine_chunks()
             self._writer.write_table(chunk, row_group_size=self.row_group_rows)
         rest = data.slice(cut)

@@ -90,8 +90,8 @@ def test_segmentation_is_the_clipped_silhouette():
     from truebox.generator.emit.coco import segmentation_for
 
     cub = np.array([[-5.0, -5.0], [5.0, -5.0], [5.0, 5.0], [-5.0, 5.0]] * 2)
-    seg = segmentation_for(cub, cub[:4], np.array([0, 0, 5, 5]), 10, 10)
-    assert P.polygon_area(seg) == pytest.approx(25.0)
+    seg, area = segmentation_for(cub, cub[:4], np.array([0, 0, 5, 5]), 10, 10)
+    assert P.polygon_area(seg) == pytest.approx(25.0) == area
     nan = np.full((8, 2), np.nan)
-    box = segmentation_for(nan, nan[:4], np.array([1.0, 2.0, 4.0, 6.0]), 10, 10)
-    assert P.polygon_area(box) == pytest.approx(12.0)
+    box, area = segmentation_for(nan, nan[:4], np.array([1.0, 2.0, 4.0, 6.0]), 10, 10)
+    assert P.polygon_area(box) == pytest.approx(12.0) == area
