@@ -147,7 +147,8 @@ def paper_footprint(calib: RoadsideCalibration, states: TrackStates, ref) -> np.
 
 
 def rmse(x) -> float:
-    x = np.concatenate(x) if isinstance(x, list) else x
+    if isinstance(x, list):
+        x = np.concatenate(x) if x else np.zeros(0)
     return float(np.sqrt(np.mean(np.square(x)))) if len(x) else float("nan")
 
 
@@ -291,9 +292,10 @@ def bench_capture(capture: Path, tracks_path: Path | None, seed: int = 0) -> Non
           f"centre error {np.linalg.norm(est.camera_center_m - np.asarray(truth['camera_centre_m'])):.3f} m")  # fmt: skip
     for name, tab in (("true tracks", truth_tab), (label, tracks)):
         t1 = time.perf_counter()
-        got = label_frames(tab, est, road_t, spec.vehicles.classes)
+        classes = {**{c: spec.vehicle_class(c) for c in set(tab.column(T.CLASS).to_pylist())}, **spec.vehicles.classes}
+        got = label_frames(tab, est, road_t, classes)
         rate = len(road_t) / (time.perf_counter() - t1)
-        e_q, e_c, unmatched = [], [], 0
+        e_q, e_c, unmatched, pose_err = [], [], 0, []
         for r, g in zip(ref, got):
             # Associate by ground position (extracted ids differ from the truth's).
             for i in range(len(r)):
@@ -306,6 +308,11 @@ def bench_capture(capture: Path, tracks_path: Path | None, seed: int = 0) -> Non
                 diff = np.linalg.norm(r.cuboid_px[i].astype(float) - g.cuboid_px[j].astype(float), axis=-1)
                 e_c.append(diff[inside])
                 e_q.append(diff[:4][inside[:4]])
+                dyaw = np.degrees(np.angle(np.exp(1j * (g.yaw_rad[j] - r.yaw_rad[i]))))
+                pose_err.append([d[j], abs(dyaw), *np.abs(g.size_lwh_m[j] - r.size_lwh_m[i]), r.class_name[i] != g.class_name[j]])
+        pe = np.mean(pose_err, axis=0) if pose_err else np.full(6, np.nan)
+        print(f"{name:34s} mean |position| {pe[0]:.3f} m, |yaw| {pe[1]:.2f} deg, |length| {pe[2]:.2f} m, |width| {pe[3]:.2f} m, "
+              f"|height| {pe[4]:.2f} m, other class {100 * pe[5]:.0f}% of objects")
         print(f"{name:34s} footprint corner RMSE {rmse(e_q):6.3f} px, cuboid corner RMSE {rmse(e_c):6.3f} px, "
               f"{len(e_c)} objects matched, {unmatched} unmatched ({rate:.1f} frames/s labelled)")
 
@@ -316,8 +323,9 @@ def main() -> None:
     ap.add_argument("--capture", type=Path, action="append", default=[])
     ap.add_argument("--tracks", type=Path, default=None, help="extracted tracks.parquet for --capture")
     args = ap.parse_args()
-    bench_calibration(args.seeds)
-    bench_interpolation()
+    if args.seeds > 0:
+        bench_calibration(args.seeds)
+        bench_interpolation()
     for c in args.capture:
         bench_capture(c, args.tracks)
 

@@ -76,7 +76,8 @@ def write_overlay(spec, calib: RoadsideCalibration, tracks_table, out_path: Path
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(f".{out_path.stem}.part{out_path.suffix or '.mp4'}")
-    classes = spec.vehicles.classes
+    # Classes the spec does not list (e.g. an unclassified "vehicle") get the spec's default body.
+    classes = {**{str(c): spec.vehicle_class(str(c)) for c in set(series.class_name.tolist())}, **spec.vehicles.classes}
     try:
         with av.open(str(spec.roadside.video)) as src, av.open(str(tmp), "w", format="mp4") as dst:
             vin = src.streams.video[0]

@@ -156,3 +156,19 @@ def test_unknown_class():
     rows = _static(9, 0.0, 10.0, 0.0, body={T.CLASS: "bus", T.LENGTH_M: 12.0, T.WIDTH_M: 2.5})
     with pytest.raises(LabelError, match=r"class 'bus' of track 9 is not in vehicles.classes \(car, truck\)"):
         _one(rows)
+
+
+def test_truncation_is_the_share_of_the_silhouette_outside_the_frame():
+    # Rectified pixels: the silhouette is the convex hull of the projected corners; raster it finely.
+    lab = _one(_static(1, -13.5, -8.0, 0.3), rectified=True)
+    hull = cv2.convexHull(lab.cuboid_px[0].astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    scale, pad = 8, 400
+    canvas = np.zeros(((SIZE[1] + 2 * pad) * scale // 4, (SIZE[0] + 2 * pad) * scale // 4), np.uint8)
+    pts = np.round((hull + pad) * scale / 4 * 16).astype(np.int32)
+    cv2.fillPoly(canvas, [pts], 1, lineType=cv2.LINE_8, shift=4)
+    x0, y0 = pad * scale // 4, pad * scale // 4
+    inside = canvas[y0 : y0 + SIZE[1] * scale // 4, x0 : x0 + SIZE[0] * scale // 4].sum()
+    expected = 1.0 - inside / canvas.sum()
+    assert 0.1 < expected < 0.95
+    assert lab.truncation[0] == pytest.approx(expected, abs=0.01)
+    assert lab.bbox_xyxy[0, 0] == 0.0 and lab.bbox_xyxy[0, 2] == pytest.approx(hull[:, 0].max(), abs=1e-3)
