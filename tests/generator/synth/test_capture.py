@@ -229,3 +229,40 @@ def test_random_vehicles_never_overlap(tmp_path):
         for i in range(len(c)):
             for j in range(i + 1, len(c)):
                 assert not _boxes_overlap(c[i : i + 1], c[j : j + 1])[0]
+
+
+def test_frames_show_the_truth_where_it_says(synth_capture_small):
+    import av
+    import cv2
+
+    spec = load_spec(synth_capture_small)
+    plate = cv2.imread(str(spec.drone.background)).astype(np.float32)
+    frames = load_truth_frames(synth_capture_small).to_pandas()
+    tb = load_truth(synth_capture_small).to_pandas()
+    with av.open(str(spec.drone.video)) as c:
+        images = [f.to_ndarray(format="bgr24") for f in c.decode(video=0)]
+    h, w = plate.shape[:2]
+    for k in (10, 60):
+        H = np.asarray(frames.loc[k, "H_plate_from_frame"]).reshape(3, 3)
+        warped = cv2.warpPerspective(images[k], H, (w, h)).astype(np.float32)
+        # the true frame -> plate homography registers the frame on the plate (band-passed: the cloud shadow is smooth)
+        def band(img):
+            g = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            return (cv2.GaussianBlur(g, (0, 0), 1.0) - cv2.GaussianBlur(g, (0, 0), 4.0))[20 : h - 20, 20 : w - 20]
+
+        def ncc(x, y):
+            x, y = x - x.mean(), y - y.mean()
+            return float((x * y).sum() / np.sqrt((x * x).sum() * (y * y).sum()))
+
+        ref = band(plate)
+        aligned = ncc(band(warped), ref)
+        off = ncc(band(cv2.warpPerspective(images[k], np.array([[1, 0, 1.0], [0, 1, 0], [0, 0, 1]]) @ H, (w, h)).astype(np.float32)), ref)
+        assert aligned > 0.8 and aligned > off + 0.05
+        # the truck covers its true box: inside the box the frame differs from the plate
+        row = tb[(tb[T.FRAME] == k) & (tb[T.CLASS] == "truck")].iloc[0]
+        quad = np.asarray(row[T.CORNERS_PX]).reshape(4, 2)
+        inside = np.zeros((h, w), np.uint8)
+        centre = quad.mean(axis=0)
+        cv2.fillConvexPoly(inside, np.round(centre + (quad - centre) * 0.8).astype(np.int32), 1)
+        diff = np.abs(warped - plate).sum(axis=2)
+        assert (diff[inside > 0] > 30).mean() > 0.85
