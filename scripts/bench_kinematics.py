@@ -246,30 +246,32 @@ def bench_gps(args, rng: np.random.Generator) -> bool:
 
 
 def bench_from_extract(args, rng: np.random.Generator) -> None:
+    import pyarrow.parquet as pq
+
     from truebox.generator.extract.pipeline import run_extract
     from truebox.generator.spec import load_spec
     from truebox.generator.synth.capture import render_capture
 
     print("\n== On extracted tracks (render_capture -> run_extract), matched to truth by nearest C ==")
-    with tempfile.TemporaryDirectory() as tmp:
-        for scenario in ("mcity", "random"):
-            cap = render_capture(scenario, Path(tmp) / scenario, seed=0, seconds=args.extract_seconds, gsd=args.extract_gsd,
-                                 roadside=False, gps=False)  # fmt: skip
-            spec = load_spec(cap)
-            tracks_path = run_extract(spec, Path(tmp) / f"{scenario}_out", progress=False)
-            import pyarrow.parquet as pq
-
-            ext = pq.read_table(tracks_path)
-            truth = pq.read_table(Path(cap).parent / "truth.parquet")
-            refs = dict(spec.vehicles.reference_points)
-            ext_pose = ext.select([T.FRAME, T.TIME_S, T.TRACK_ID, T.CLASS, T.X_M, T.Y_M, T.YAW_RAD])
-            ext_pose = _relabel(ext_pose, truth)
-            print(f"-- {scenario}: {ext.num_rows} extracted rows, {truth.num_rows} truth rows")
-            print(f"{'smoother':30s} {'speed':>8s} {'yawrate':>8s} {'vlat_R':>8s} {'rows':>6s}")
-            for name, kspec in SMOOTHERS.items():
-                est = add_kinematics(ext_pose, kspec, refs)
-                e = errors(est, truth, 0.5)
-                print(f"{name:30s} {rmse(e['speed']):8.4f} {rmse(e['yaw_rate']):8.4f} {rmse(e.get('v_lat_R', np.array([]))):8.4f} {np.isfinite(e['speed']).sum():6d}")
+    work = Path(args.extract_dir) if args.extract_dir else Path(tempfile.mkdtemp(prefix="bench_kin_"))
+    for scenario in args.extract_scenarios.split(","):
+        cap_dir = work / scenario
+        cap = cap_dir / "capture.json"
+        tracks_path = cap_dir / "out" / "tracks.parquet"
+        if not (cap.is_file() and tracks_path.is_file()):  # reuse a capture made by an earlier run
+            cap = render_capture(scenario, cap_dir, seed=0, seconds=args.extract_seconds, gsd=args.extract_gsd, roadside=False, gps=False)
+            tracks_path = run_extract(load_spec(cap), cap_dir / "out", progress=False)
+        spec = load_spec(cap)
+        ext = pq.read_table(tracks_path)
+        truth = pq.read_table(cap_dir / "truth.parquet")
+        refs = dict(spec.vehicles.reference_points)
+        ext_pose = _relabel(ext.select([T.FRAME, T.TIME_S, T.TRACK_ID, T.CLASS, T.X_M, T.Y_M, T.YAW_RAD]), truth)
+        print(f"-- {scenario} ({cap_dir}): {ext.num_rows} extracted rows, {truth.num_rows} truth rows")
+        print(f"{'smoother':30s} {'speed':>8s} {'yawrate':>8s} {'vlat_R':>8s} {'rows':>6s}")
+        for name, kspec in SMOOTHERS.items():
+            est = add_kinematics(ext_pose, kspec, refs)
+            e = errors(est, truth, 0.5)
+            print(f"{name:30s} {rmse(e['speed']):8.4f} {rmse(e['yaw_rate']):8.4f} {rmse(e.get('v_lat_R', np.array([]))):8.4f} {np.isfinite(e['speed']).sum():6d}")
 
 
 def _relabel(ext: pa.Table, truth: pa.Table) -> pa.Table:
@@ -373,8 +375,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dropped", type=float, default=0.02, help="fraction of dropped frames")
     p.add_argument("--seed", type=int, default=12345, help="seed of the noise")
     p.add_argument("--from-extract", action="store_true", help="also run on tracks extracted from rendered captures")
-    p.add_argument("--extract-seconds", type=float, default=4.0)
-    p.add_argument("--extract-gsd", type=float, default=0.055)
+    p.add_argument("--extract-seconds", type=float, default=3.0)
+    p.add_argument("--extract-gsd", type=float, default=0.08)
+    p.add_argument("--extract-dir", default="", help="keep (and reuse) the rendered captures here")
+    p.add_argument("--extract-scenarios", default="mcity,random")
     p.add_argument("--realdata", default="/work/shared/realdata/vci-dut", help="VCI-DUT folder ('' to skip)")
     p.add_argument("--report-dir", default="", help="also write a report of the first real clip here")
     args = p.parse_args(argv)

@@ -306,6 +306,28 @@ def _inv_sym3(S: np.ndarray) -> tuple[np.ndarray, float]:
     return inv, math.log(det)
 
 
+def _outliers(t: np.ndarray, z: np.ndarray, sigma: np.ndarray, k: float = 6.0) -> np.ndarray:
+    """``(n, 3)`` bool: samples of ``z (n, 3)`` more than ``k`` robust std from a local quadratic.
+
+    The fit (0.5 s windows) is repeated once without the flagged samples; the
+    std is the larger of ``sigma (3,)`` and the residuals' MAD.
+    """
+    fitter = SavgolSmoother(half_width_s=0.25, polyorder=2)
+    bad = np.zeros(z.shape, bool)
+    for _ in range(2):
+        fit = np.empty_like(z)
+        for j in range(3):
+            ok = ~bad[:, j]
+            if ok.sum() < 8:
+                return np.zeros(z.shape, bool)
+            f = fitter.fit(t[ok], z[ok, j : j + 1])[0, :, 0]
+            fit[:, j] = np.interp(t, t[ok], f)
+        res = z - fit
+        mad = 1.4826 * np.median(np.abs(res - np.median(res, axis=0)), axis=0)
+        bad = np.abs(res) > k * np.maximum(sigma, mad)
+    return bad
+
+
 def estimate_noise_std(time_s: np.ndarray, values: np.ndarray) -> float:
     """Robust white-noise std of a smooth signal from its third differences.
 
@@ -378,7 +400,7 @@ class RtsSmoother:
         axle_psd: float = 1e-4,
         causal: bool = False,
         adapt: bool = True,
-        scales: tuple[float, ...] = (0.3, 1.0, 3.0, 10.0, 30.0),
+        scales: tuple[float, ...] = (0.3, 1.0, 3.0, 10.0),
     ):
         self.position_noise_m = position_noise_m
         self.yaw_noise_rad = yaw_noise_rad
@@ -452,7 +474,10 @@ class RtsSmoother:
         return Q
 
     def _forward(self, t, z, R, Q, s, P, store: bool):
-        """EKF pass; returns the log-likelihood of the measurements and, with ``store``, its history."""
+        """EKF pass; returns the log-likelihood of the measurements and, with ``store``, its history.
+
+        ``R`` is ``(3, 3)`` or per sample ``(n, 3, 3)``.
+        """
         n = t.size
         hist = (np.empty((n, _NX)), np.empty((n, _NX, _NX)), np.empty((n, _NX)), np.empty((n, _NX, _NX)), np.empty((n, _NX, _NX))) if store else None
         loglik = 0.0
@@ -464,12 +489,13 @@ class RtsSmoother:
                     hist[4][k] = F
             if store:
                 hist[2][k], hist[3][k] = s, P
-            Si, logdet = _inv_sym3(P[:3, :3] + R)
+            Rk = R[k] if R.ndim == 3 else R
+            Si, logdet = _inv_sym3(P[:3, :3] + Rk)
             r = z[k] - s[:3]
             d2 = float(r @ Si @ r)
             if d2 > _GATE:
                 # An outlier (a mis-fitted box): inflate its noise instead of following it.
-                Si, logdet = _inv_sym3(P[:3, :3] + R * (d2 / _GATE))
+                Si, logdet = _inv_sym3(P[:3, :3] + Rk * (d2 / _GATE))
                 d2 = float(r @ Si @ r)
             loglik -= 0.5 * (d2 + logdet)
             K = P[:, :3] @ Si  # P H^T S^-1 with H selecting (x, y, psi)
@@ -529,13 +555,14 @@ class RtsSmoother:
         grid of about 20 Hz to keep it cheap.
         """
         step = max(1, int(round(0.05 / float(np.median(np.diff(t))))))
-        td, zd = t[::step], z[::step]
+        td, zd, Rd = t[::step], z[::step], R[::step]
+        keep = Rd[:, 2, 2] <= Rd[:, 2, 2].min() * 1.0001  # outliers do not score
         best, best_score = 1.0, np.inf
         for m in self.scales:
-            _, (xf, Pf, xp, Pp, Fs) = self._forward(td, zd, R, self._process_noise(td, zd, m), s0, P0, True)
+            _, (xf, Pf, xp, Pp, Fs) = self._forward(td, zd, Rd, self._process_noise(td, zd, m), s0, P0, True)
             xs, var = self._backward(xf, Pf, xp, Pp, Fs, with_cov=True)
-            lev = np.clip(var / R[2, 2], 0.0, 0.99)
-            score = float(np.mean(((zd[:, 2] - xs[:, _PSI]) / (1.0 - lev)) ** 2))
+            lev = np.clip(var / Rd[:, 2, 2], 0.0, 0.99)
+            score = float(np.mean((((zd[:, 2] - xs[:, _PSI]) / (1.0 - lev)) ** 2)[keep]))
             if score < best_score:
                 best, best_score = m, score
         return best
@@ -558,8 +585,24 @@ class RtsSmoother:
             r_yaw = estimate_noise_std(t[head], yaw[head])
             r_yaw = 0.003 if not np.isfinite(r_yaw) else r_yaw
         r_pos, r_yaw = max(r_pos, 2e-3), max(r_yaw, 3e-4)
-        R = np.diag([r_pos**2, r_pos**2, r_yaw**2])
+        R = np.broadcast_to(np.diag([r_pos**2, r_pos**2, r_yaw**2]), (n, 3, 3)).copy()
+        if not self.causal and n >= 8:
+            # Samples far from a robust local fit (a box fitted on a partial
+            # view, a wrong template) are outliers: their noise is inflated so
+            # they are all but ignored, even at the start where no gate works.
+            bad = _outliers(t, z, np.array([r_pos, r_pos, r_yaw]))
+            R[bad[:, 0] | bad[:, 1], :2, :2] *= 1e4
+            R[bad[:, 2], 2, 2] *= 1e4
         s0, P0 = self._initial(t, z, r_pos, r_yaw)
+        if not self.causal and n >= 20:
+            # Start from a smoothed first state (one pass on a ~20 Hz grid): the
+            # curvature and no-slip point are poorly known from the first samples
+            # alone, and a confident filter would carry that start-up error.
+            step = max(1, int(round(0.05 / float(np.median(np.diff(t))))))
+            td, zd = t[::step], z[::step]
+            _, hist = self._forward(td, zd, R[::step], self._process_noise(td, zd, 1.0), s0, P0, True)
+            s0 = self._backward(*hist)[0][0]
+            P0 = P0 * 0.25
         scale = 1.0
         if self.adapt and n >= 20 and not self.causal:
             scale = self._choose_scale(t, z, R, s0, P0)
