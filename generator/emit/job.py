@@ -215,10 +215,42 @@ EXTRACTION_CODE = (
 LABEL_CODE = EXTRACTION_CODE + ("generator/roadside", "generator/emit/job.py", "generator/emit/shards.py", "schemas/frames.py")
 
 
+@functools.lru_cache(maxsize=256)
+def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
+    return sha256_file(path)
+
+
+def input_files(spec: Any) -> list[Path]:
+    """Every file a capture's labels are made from: the spec, videos, background, truth, GPS log."""
+    files = [spec.source, spec.drone.video, spec.drone.background, spec.truth]
+    if spec.roadside is not None:
+        files += [spec.roadside.video, spec.roadside.truth]
+    if spec.gps is not None:
+        files.append(spec.gps.file)
+    return [Path(f) for f in files if f is not None]
+
+
+def inputs_sha256(spec: Any) -> str:
+    """sha256 over the sha256 of every input file (name and content), in a fixed order.
+
+    Videos change without their spec changing; this, not the spec's own hash,
+    keys the cached parts and extractions.
+    """
+    h = hashlib.sha256()
+    for p in input_files(spec):
+        st = p.stat()
+        h.update(f"{p.name}\0{_file_sha256(str(p), st.st_size, st.st_mtime_ns)}\0".encode())
+    return h.hexdigest()
+
+
 def part_key(spec_sha256: str, capture_id: str, options: GenerateOptions) -> str:
-    """Key of everything a capture's part depends on: spec, code, the options that change its bytes."""
+    """Key of everything a capture's part depends on: inputs, code, the options that change its bytes.
+
+    Args:
+        spec_sha256: :func:`inputs_sha256` of the capture.
+    """
     doc = {
-        "spec": spec_sha256,
+        "inputs": spec_sha256,
         "capture_id": capture_id,
         "code": code_hash(*LABEL_CODE),
         "jpeg_quality": int(options.jpeg_quality),
@@ -268,9 +300,7 @@ def cached_tracks(spec: Any, cache_dir: Path, source: str) -> pa.Table:
         if spec.truth is None:
             raise GenerateError(f"{spec.source}: --source truth needs a 'truth' file in the capture spec")
         return pq.read_table(spec.truth)
-    from truebox.generator.spec import spec_hash
-
-    key = hashlib.sha256((spec_hash(spec.source) + code_hash(*EXTRACTION_CODE)).encode()).hexdigest()[:24]
+    key = hashlib.sha256((inputs_sha256(spec) + code_hash(*EXTRACTION_CODE)).encode()).hexdigest()[:24]
     final = cache_dir / "extract" / f"{spec.name}-{key}"
     done = final / "tracks.parquet"
     if not done.is_file():
@@ -861,8 +891,8 @@ def generate(
     loaded.sort(key=lambda x: x[1].name)
 
     tasks = []
-    for path, spec, digest, _ in loaded:
-        key = part_key(digest, spec.name, opts)
+    for path, spec, _, _ in loaded:
+        key = part_key(inputs_sha256(spec), spec.name, opts)
         part_dir = cache / "parts" / f"{spec.name}-{key[:16]}"
         tasks.append(PartTask(str(path.resolve()), spec.name, key, str(part_dir), str(cache), opts))
     if backend == "ray":

@@ -173,3 +173,14 @@ def test_cli_reports_bad_arguments(tmp_path, capsys):
     spec = write_spec(tmp_path, "c")
     assert main(["generate", str(spec), "--out", str(tmp_path / "o"), "--split-rule", "capture:train=2"]) == 1
     assert "fraction must be in (0, 1]" in capsys.readouterr().err
+
+
+def test_a_changed_video_invalidates_the_cached_part(tmp_path):
+    spec = write_spec(tmp_path / "s", "solo")
+    out = tmp_path / "o"
+    J.generate([spec], out, labeller=LABELLER, split_rule="single:train")
+    first = {p.name for p in (out / ".cache" / "parts").iterdir()}
+    (tmp_path / "s" / "drone.mp4").write_bytes(b"another take")
+    J.generate([spec], out, labeller=LABELLER, split_rule="single:train")
+    second = {p.name for p in (out / ".cache" / "parts").iterdir()}
+    assert len(second - first) == 1  # same spec file, new input bytes: rebuilt under a new key
