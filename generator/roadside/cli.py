@@ -15,6 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threshold-px", type=float, default=4.0, help="RANSAC inlier threshold, undistorted pixels")
     parser.add_argument("--magnify", type=float, default=10.0, help="residual vector magnification in the figure")
     parser.add_argument("--no-figure", action="store_true", help="skip the calibration figure")
+    parser.add_argument("--overlay", type=Path, default=None, metavar="TRACKS",
+                        help="also write DIR/overlay.mp4: the roadside video with these tracks' (tracks.parquet) footprints and cuboids")  # fmt: skip
+    parser.add_argument("--rectified", action="store_true", help="draw the overlay on rectified frames")
 
 
 def format_report(calib) -> str:
@@ -64,4 +67,16 @@ def run(args: argparse.Namespace) -> int:
         road_img = read_first_frame(spec.roadside.video)
         fig = plot_calibration(calib, out / "calibration.png", plate_image=plate_img, road_image=road_img, magnify=args.magnify)
         print(f"wrote {fig}")
+    if args.overlay is not None:
+        import pyarrow.parquet as pq
+
+        from truebox.generator.roadside.overlay import write_overlay
+
+        try:
+            tracks = pq.read_table(args.overlay)
+            video = write_overlay(spec, calib, tracks, out / "overlay.mp4", rectified=args.rectified)
+        except (OSError, ValueError) as exc:
+            print(f"error: {args.overlay}: {exc}", file=sys.stderr)
+            return 1
+        print(f"wrote {video}")
     return 0

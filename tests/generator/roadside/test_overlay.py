@@ -2,6 +2,7 @@ import dataclasses
 
 import av
 import numpy as np
+import pytest
 
 from truebox.generator.roadside.overlay import write_overlay
 from truebox.generator.spec import parse_spec
@@ -30,7 +31,8 @@ def _write_video(path, n=6, fps=10):
             c.mux(p)
 
 
-def test_overlay_draws_the_cuboid_on_every_frame(tmp_path):
+@pytest.mark.parametrize("rectified", [False, True])
+def test_overlay_draws_the_cuboid_on_every_frame(tmp_path, rectified):
     _write_video(tmp_path / "r.mp4")
     (tmp_path / "d.mp4").write_bytes(b"")
     raw = {
@@ -40,7 +42,7 @@ def test_overlay_draws_the_cuboid_on_every_frame(tmp_path):
     }  # fmt: skip
     spec = parse_spec(raw, tmp_path / "capture.json")
     calib = _small_calibration()
-    out = write_overlay(spec, calib, tracks_table(_static(1, 0.0, 8.0, 0.4, CAR, times=tuple(np.arange(0, 1.01, 0.1)))), tmp_path / "ov.mp4")
+    out = write_overlay(spec, calib, tracks_table(_static(1, 0.0, 8.0, 0.4, CAR, times=tuple(np.arange(0, 1.01, 0.1)))), tmp_path / "ov.mp4", rectified=rectified)
     frames = []
     with av.open(str(out)) as c:
         for f in c.decode(video=0):
