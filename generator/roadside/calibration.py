@@ -169,6 +169,7 @@ def calibrate_points(
     refine: bool = True,
     pnp: bool = True,
     plate_noise_ratio: float = 1.0,
+    rng: np.random.Generator | None = None,
     source: str = "roadside.correspondences",
 ) -> RoadsideCalibration:
     """Calibrate from ``(n, 4)`` rows [u_plate, v_plate, u_road_raw, v_road_raw].
@@ -177,8 +178,9 @@ def calibrate_points(
     click noise relative to the roadside's (1: alike). Errors are weighed accordingly
     (a plate pixel near the roadside camera spans many roadside pixels). ``threshold_px``
     is in roadside click-noise pixels. ``ransac``/``refine``/``pnp`` switch off the robust
-    steps (for comparisons with the paper's plain fit). Raises CorrespondenceError,
-    LensError or PoseError naming the problem.
+    steps (for comparisons with the paper's plain fit). ``rng`` draws the RANSAC subsets
+    when there are too many to try them all (default: seeded with 0, so runs repeat).
+    Raises CorrespondenceError, LensError or PoseError naming the problem.
     """
     corr = np.asarray(correspondences, dtype=np.float64)
     if corr.ndim != 2 or corr.shape[1] != 4:
@@ -194,7 +196,7 @@ def calibrate_points(
     ratio = plate_noise_ratio if refine else 0.0
     fit: HomographyFit = fit_homography(
         plate, ideal, threshold_px=threshold_px, ransac=ransac, refine=refine, source=source,
-        src_noise_ratio=ratio, dst_jacobians=undist_jac,
+        src_noise_ratio=ratio, dst_jacobians=undist_jac, rng=rng if rng is not None else np.random.default_rng(0),
     )  # fmt: skip
     Hg = np.asarray(H_ground_from_plate, dtype=np.float64)
     ground = apply_homography(Hg, plate)
@@ -220,8 +222,14 @@ def calibrate_points(
     )  # fmt: skip
 
 
-def calibrate(spec, *, threshold_px: float = 4.0, ransac: bool = True, refine: bool = True, pnp: bool = True) -> RoadsideCalibration:
-    """Roadside calibration of a ``CaptureSpec`` (its ``roadside`` and ``ground`` sections)."""
+def calibrate(
+    spec, *, threshold_px: float = 4.0, ransac: bool = True, refine: bool = True, pnp: bool = True, rng: np.random.Generator | None = None
+) -> RoadsideCalibration:
+    """Roadside calibration of a ``CaptureSpec`` (its ``roadside`` and ``ground`` sections).
+
+    ``rng`` (default: seeded with the spec's ``seed``, else 0) draws RANSAC subsets when
+    there are too many correspondences to try every 4-subset.
+    """
     rs = spec.roadside
     if rs is None:
         raise CalibrationError(f"{spec.source}: the capture spec has no roadside section")
@@ -232,4 +240,5 @@ def calibrate(spec, *, threshold_px: float = 4.0, ransac: bool = True, refine: b
     return calibrate_points(
         rs.correspondences, gm.H_ground_from_plate, lens, rs.image_size, time_offset_s=rs.time_offset_s,
         threshold_px=threshold_px, ransac=ransac, refine=refine, pnp=pnp, source=f"{spec.source}: roadside.correspondences",
+        rng=rng if rng is not None else np.random.default_rng(spec.seed or 0),
     )  # fmt: skip

@@ -20,7 +20,7 @@ from truebox.generator.geometry import _normalising_transform, apply_homography,
 
 __all__ = ["CorrespondenceError", "HomographyFit", "check_correspondences", "fit_homography", "fit_homography_plain"]
 
-_MAX_EXHAUSTIVE = 3000
+_MAX_EXHAUSTIVE = 5000
 
 
 class CorrespondenceError(ValueError):
@@ -312,7 +312,7 @@ def fit_homography(
             click-noise pixels. The final threshold is the larger of this and 3 sigma of
             the inlier noise.
         ransac: reject outliers (a mis-click); every 4-subset is tried when there are at
-            most 3000 of them, else ``max_iterations`` random ones drawn from ``rng``.
+            most 5000 of them, else ``max_iterations`` random ones drawn from ``rng``.
         refine: Levenberg-Marquardt on the whitened transfer error after the linear fit.
         src_noise_ratio: click noise of the source points relative to the destination's
             (0: source exact, plain transfer error; 1: both images clicked alike). Source
@@ -346,7 +346,7 @@ def fit_homography(
             subsets = np.array(list(itertools.combinations(range(n), 4)))
         else:
             if rng is None:
-                raise ValueError("fit_homography: rng is required for random RANSAC subsets (more than 3000 four-point subsets)")
+                raise ValueError("fit_homography: rng is required for random RANSAC subsets (more than 5000 four-point subsets)")
             subsets = np.argsort(rng.random((max_iterations, n)), axis=1)[:, :4]
         Ts, Td = _normalising_transform(s), _normalising_transform(d)
         sn, dn = apply_homography(Ts, s), apply_homography(Td, d)

@@ -116,3 +116,12 @@ def test_fisheye_camera():
     assert calib.fisheye and calib.inliers.all()
     assert calib.angles.height_m == pytest.approx(8.0, abs=0.15)
     assert np.linalg.norm(calib.camera_center_m - [0.0, -25.0, 8.0]) < 0.3
+
+
+def test_many_correspondences_use_random_subsets_deterministically():
+    corr = _correspondences(np.random.default_rng(16), n=30, misclick=(11, 40.0))
+    lens = LensModel(K, DIST)
+    a = calibrate_points(corr, H_GROUND_FROM_PLATE, lens, SIZE)
+    b = calibrate_points(corr, H_GROUND_FROM_PLATE, lens, SIZE)
+    assert np.flatnonzero(~a.inliers).tolist() == [11]
+    np.testing.assert_array_equal(a.R, b.R)

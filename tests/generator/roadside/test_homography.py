@@ -47,7 +47,7 @@ def test_noise_and_a_misclick():
 
 def test_random_subsets_need_a_generator():
     rng = np.random.default_rng(3)
-    src, dst = _pairs(rng, 24)
+    src, dst = _pairs(rng, 30)
     dst = dst + rng.normal(0, 0.5, dst.shape)
     dst[[3, 17]] += 40
     with pytest.raises(ValueError, match="rng is required"):
