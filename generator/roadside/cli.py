@@ -38,6 +38,12 @@ def format_report(calib) -> str:
         f"pitch {np.degrees(a.pitch_rad):.2f} deg (down), yaw {np.degrees(a.yaw_rad):.2f} deg (CCW from east), roll {np.degrees(a.roll_rad):.2f} deg",
         f"focal fx {calib.K[0, 0]:.1f} px; from the homography alone {calib.focal_from_h_px:.1f} px",
     ]
+    f_h = calib.focal_from_h_px
+    if np.isfinite(f_h) and abs(f_h / calib.K[0, 0] - 1.0) > 0.1:
+        lines.append(
+            f"warning: the points imply a focal length {100 * (f_h / calib.K[0, 0] - 1):+.0f}% off roadside.intrinsics.fx; "
+            "check the intrinsics, the distortion and the ground map"
+        )
     return "\n".join(lines)
 
 

@@ -154,10 +154,10 @@ class LensModel:
             e, g = est[active], target[active]
             f0 = self.distort_normalized(e)
             f = f0 - g
-            todo = np.abs(f).max(axis=1) > 1e-14
-            if not todo.any():
+            pending = np.abs(f).max(axis=1) > 1e-14
+            if not pending.any():
                 break
-            active, e, f, f0 = active[todo], e[todo], f[todo], f0[todo]
+            active, e, f, f0 = active[pending], e[pending], f[pending], f0[pending]
             fx = (self.distort_normalized(e + [eps, 0.0]) - f0) / eps
             fy = (self.distort_normalized(e + [0.0, eps]) - f0) / eps
             a, b, c, d = fx[:, 0], fy[:, 0], fx[:, 1], fy[:, 1]

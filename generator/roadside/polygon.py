@@ -1,4 +1,4 @@
-"""Small planar polygon helpers (pixels): convex hull, clipping by a convex polygon, area.
+"""Small planar polygon routines (pixels): convex hull, clipping by a convex polygon, area.
 
 Polygons are ``(m, 2)`` float64 vertex arrays, closed implicitly (last vertex joins the first).
 """

@@ -1,4 +1,4 @@
-"""A synthetic roadside camera and helpers shared by the roadside tests (seeded, small)."""
+"""A synthetic roadside camera and table builders shared by the roadside tests (seeded, small)."""
 
 from __future__ import annotations
 
