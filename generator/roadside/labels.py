@@ -168,7 +168,7 @@ class TrackSeries:
         """Interpolated states at each drone time in ``(m,)`` ``times_s``, one TrackStates per time."""
         ts = np.atleast_1d(np.asarray(times_s, dtype=np.float64))
         m = ts.shape[0]
-        per_time: list[list[tuple]] = [[] for _ in range(m)]
+        parts: list[tuple] = []  # per track: (time indices, track index, x, y, yaw, kinematics)
         for j in range(len(self)):
             a, b = int(self.offsets[j]), int(self.offsets[j + 1])
             tt = self.time_s[a:b]
@@ -193,7 +193,6 @@ class TrackSeries:
                 v0, v1 = v[i0], v[i1]
                 return np.where(f == 0, v0, np.where(f == 1, v1, v0 + f * (v1 - v0)))
 
-            x, y, yaw = lerp(self.x_m), lerp(self.y_m), wrap_angle(lerp(self.yaw_rad))
             kin = {}
             for c, v in self.kinematics.items():
                 if c == T.SLIP_RAD:
@@ -201,22 +200,30 @@ class TrackSeries:
                     kin[c] = wrap_angle(np.where(f == 0, v[i0], v[i0] + f * d))
                 else:
                     kin[c] = lerp(v)
-            for k, ti in enumerate(idx):
-                per_time[ti].append((j, x[k], y[k], yaw[k], {c: kin[c][k] for c in kin}))
+            parts.append((idx, np.full(idx.shape, j), lerp(self.x_m), lerp(self.y_m), wrap_angle(lerp(self.yaw_rad)), kin))
+        if parts:
+            when = np.concatenate([p[0] for p in parts])
+            order = np.argsort(when, kind="stable")
+            when = when[order]
+            track = np.concatenate([p[1] for p in parts])[order]
+            x, y, yaw = (np.concatenate([p[k] for p in parts])[order] for k in (2, 3, 4))
+            kin_all = {c: np.concatenate([p[5][c] for p in parts])[order] for c in self.kinematics}
+            bounds = np.searchsorted(when, np.arange(m + 1))
+        else:
+            track = np.zeros(0, dtype=np.int64)
+            x = y = yaw = np.zeros(0)
+            kin_all = {c: np.zeros(0) for c in self.kinematics}
+            bounds = np.zeros(m + 1, dtype=int)
         out = []
-        for rows in per_time:
-            js = np.array([r[0] for r in rows], dtype=np.int64)
+        for k in range(m):
+            sl = slice(int(bounds[k]), int(bounds[k + 1]))
+            js = track[sl]
             out.append(
                 TrackStates(
-                    track_id=self.track_id[js],
-                    class_name=self.class_name[js],
-                    length_m=self.length_m[js],
-                    width_m=self.width_m[js],
-                    x_m=np.array([r[1] for r in rows], dtype=np.float64),
-                    y_m=np.array([r[2] for r in rows], dtype=np.float64),
-                    yaw_rad=np.array([r[3] for r in rows], dtype=np.float64),
-                    kinematics={c: np.array([r[4][c] for r in rows], dtype=np.float64) for c in self.kinematics},
-                )
+                    track_id=self.track_id[js], class_name=self.class_name[js], length_m=self.length_m[js],
+                    width_m=self.width_m[js], x_m=x[sl], y_m=y[sl], yaw_rad=yaw[sl],
+                    kinematics={c: v[sl] for c, v in kin_all.items()},
+                )  # fmt: skip
             )
         return out
 
