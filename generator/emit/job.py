@@ -860,8 +860,6 @@ def generate(
             kept for the rerun; the dataset files and manifest are left as they were).
         SpecError: a spec file that does not load.
     """
-    from truebox.generator.spec import load_spec, read_spec_document, spec_hash
-
     if backend not in BACKENDS:
         raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
     if not specs:
@@ -874,7 +872,13 @@ def generate(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(cache_dir) if cache_dir is not None else out / CACHE_DIR
-    remove_stale_temporaries(out)
+    with _FolderLock(out):
+        remove_stale_temporaries(out)
+        return _generate_locked(specs, out, cache, opts, rule, workers, backend, progress)
+
+
+def _generate_locked(specs, out: Path, cache: Path, opts: GenerateOptions, rule: SplitRule, workers: int, backend: str, progress: bool) -> Manifest:
+    from truebox.generator.spec import load_spec, read_spec_document, spec_hash
 
     loaded = []
     for path in specs:
@@ -915,7 +919,67 @@ def generate(
             capture_id=spec.name, spec_file=path.name, spec_sha256=digest, spec=doc, part_key=info.part_key,
             frames=info.frames, frames_per_split=per, tracks_rows=info.tracks_rows,
         ))  # fmt: skip
-    return assemble(out, infos, [Path(t.part_dir) for t in tasks], captures, rule, opts, progress)
+    manifest = assemble(out, infos, [Path(t.part_dir) for t in tasks], captures, rule, opts, progress)
+    _remove_obsolete_parts(cache, tasks)
+    return manifest
+
+
+LOCK_NAME = ".truebox-generate.lock"
+
+
+class _FolderLock:
+    """One job per dataset folder: ``LOCK_NAME`` holds the job's pid; a dead job's lock is taken over."""
+
+    def __init__(self, folder: Path):
+        self.path = folder / LOCK_NAME
+
+    def __enter__(self) -> "_FolderLock":
+        import os
+
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                try:
+                    pid = int(self.path.read_text().strip() or 0)
+                except (OSError, ValueError):
+                    pid = 0
+                if pid and pid != os.getpid() and _alive(pid):
+                    raise GenerateError(f"{self.path.parent}: another generate job (pid {pid}) is writing this folder") from None
+                self.path.unlink(missing_ok=True)  # left by a killed job
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            return self
+        raise GenerateError(f"{self.path}: cannot take the folder lock")
+
+    def __exit__(self, *exc) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_obsolete_parts(cache: Path, tasks: Sequence[PartTask]) -> None:
+    """Delete cached parts of this job's captures made under other keys (older inputs, code or options)."""
+    keep = {Path(t.part_dir).name for t in tasks}
+    prefixes = tuple(f"{t.capture_id}-" for t in tasks)
+    root = cache / "parts"
+    if not root.is_dir():
+        return
+    for d in sorted(root.iterdir()):
+        rest = d.name[len(d.name.rsplit("-", 1)[0]) + 1 :]
+        if d.is_dir() and d.name not in keep and d.name.startswith(prefixes) and len(rest) == 16:
+            shutil.rmtree(d, ignore_errors=True)
 
 
 def summary(manifest: Manifest) -> str:

@@ -183,4 +183,18 @@ def test_a_changed_video_invalidates_the_cached_part(tmp_path):
     (tmp_path / "s" / "drone.mp4").write_bytes(b"another take")
     J.generate([spec], out, labeller=LABELLER, split_rule="single:train")
     second = {p.name for p in (out / ".cache" / "parts").iterdir()}
-    assert len(second - first) == 1  # same spec file, new input bytes: rebuilt under a new key
+    assert len(second) == 1 and second != first  # same spec file, new input bytes: rebuilt under a new key
+
+
+def test_one_job_per_folder(tmp_path):
+    import os
+
+    spec = write_spec(tmp_path / "s", "solo")
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / J.LOCK_NAME).write_text(str(os.getppid()))  # a live process holds it
+    with pytest.raises(J.GenerateError, match="another generate job"):
+        J.generate([spec], out, labeller=LABELLER, split_rule="single:train")
+    (out / J.LOCK_NAME).write_text("999999999")  # a dead one: taken over
+    J.generate([spec], out, labeller=LABELLER, split_rule="single:train")
+    assert not (out / J.LOCK_NAME).exists()
