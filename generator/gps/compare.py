@@ -275,7 +275,7 @@ def compare_gps(
     max_offset_s: float | None = None,
     drift_window_s: float = 8.0,
     standstill_speed_mps: float = 0.5,
-    min_track_s: float = 3.0,
+    min_track_s: float = 1.0,
     drone_window_s: float | None = 1.0,
 ) -> GpsComparison:
     """Compare one drone track at ``point`` with a GPS log.
