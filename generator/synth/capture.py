@@ -243,7 +243,8 @@ def _render(scenario, out, seed, seconds, size, gsd, fps, roadside, gps, dropped
     sun_az = rng.uniform(0, 2 * np.pi)
     sun = 0.55 * np.array([np.cos(sun_az), np.sin(sun_az)])
     cloud = CloudShadow(rng, canvas.size, m_per_px)
-    drone = DroneRenderer(canvas, layers, size, m_per_px, sun, cloud)
+    phase = float(rng.uniform(0, 2 * np.pi))
+    drone = DroneRenderer(canvas, layers, size, m_per_px, sun, cloud, exposure_phase=phase)
     if scene.parked:  # parked vehicles are part of the plate
         ground = layers.ground.astype(np.float32)
         poses = [Pose(np.asarray(v.trajectory.motion(np.zeros(1)).xy_m[0]), float(v.trajectory.motion(np.zeros(1)).yaw_rad[0]),
@@ -257,7 +258,7 @@ def _render(scenario, out, seed, seconds, size, gsd, fps, roadside, gps, dropped
             if r is not None:
                 drone.draw_body(ground[r[1] : r[3], r[0] : r[2]], r, p)
         layers = PlateLayers(np.clip(ground + 0.5, 0, 255).astype(np.uint8), layers.tree_bgr, layers.tree_alpha)
-        drone = DroneRenderer(canvas, layers, size, m_per_px, sun, cloud)
+        drone = DroneRenderer(canvas, layers, size, m_per_px, sun, cloud, exposure_phase=phase)
     looks = {v.track_id: make_vehicle_look(rng, v.cls, v.length_m, v.width_m) for v in scene.vehicles}
 
     # truth

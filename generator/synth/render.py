@@ -151,6 +151,8 @@ class DroneRenderer:
         sun_offset_per_m: tuple[float, float],
         cloud: CloudShadow | None,
         noise_sigma: float = 2.2,
+        exposure_phase: float = 0.0,
+        vignetting: float = 0.1,
     ):
         self.canvas = canvas
         self.layers = layers
@@ -160,7 +162,11 @@ class DroneRenderer:
         self.sun = np.asarray(sun_offset_per_m, dtype=np.float64)
         self.cloud = cloud
         self.noise_sigma = noise_sigma
+        self.exposure_phase = exposure_phase
         self._sprites: dict[int, np.ndarray] = {}
+        w, h = frame_size
+        xx, yy = np.meshgrid(np.linspace(-1, 1, w, dtype=np.float32), np.linspace(-h / w, h / w, h, dtype=np.float32))
+        self.vignette = (1.0 - vignetting * (xx * xx + yy * yy)).astype(np.float32)
 
     def _sprite_for(self, look: VehicleLook) -> np.ndarray:
         """The look's sprite, pre-blurred once to the plate resolution (no aliasing when minified)."""
@@ -293,12 +299,15 @@ class DroneRenderer:
                 sub[...] = sub * (1 - al) + np.float32(35) * al
 
     def render(self, t: float, poses: list[Pose], H_frame_from_plate: np.ndarray, rng: np.random.Generator, extra=()) -> np.ndarray:
-        """The drone frame at time ``t``: composite, warp by the hover homography, cloud, noise. ``(h, w, 3)`` uint8."""
+        """The drone frame at time ``t``: composite, warp by the hover homography, light, noise. ``(h, w, 3)`` uint8."""
         canvas = self.compose(t, poses, extra)
         H = H_frame_from_plate @ np.linalg.inv(self.canvas.H_canvas_from_plate)
         frame = cv2.warpPerspective(canvas, H, self.frame_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        cloud = self.cloud.factor(t, H, self.frame_size) if self.cloud is not None else None
-        return finish_frame(frame, cloud, rng, self.noise_sigma)
+        # lens vignetting and a slow auto-exposure drift on top of the cloud shadow
+        factor = self.vignette * np.float32(1.0 + 0.02 * np.sin(2 * np.pi * t / 7.0 + self.exposure_phase))
+        if self.cloud is not None:
+            factor = factor * self.cloud.factor(t, H, self.frame_size)
+        return finish_frame(frame, factor, rng, self.noise_sigma)
 
 
 def finish_frame(image: np.ndarray, factor: np.ndarray | None, rng: np.random.Generator, noise_sigma: float) -> np.ndarray:

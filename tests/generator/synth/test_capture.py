@@ -152,15 +152,22 @@ def test_roadside_truth_reprojects_correspondences(synth_capture_small):
     K, dist = np.asarray(rt["K"]), np.asarray(rt["distortion"])
     np.testing.assert_allclose(K, spec.roadside.K)
     H = np.asarray(rt["H_road_undistorted_from_plate"])
+    # the noise-free pairs reproject exactly through the true H and lens
+    true = np.asarray(rt["correspondences_true"])
+    und = cv2.undistortPoints(true[:, None, 2:4], K, dist, P=K,
+                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)).reshape(-1, 2)  # fmt: skip
+    np.testing.assert_allclose(apply_homography(H, true[:, :2]), und, atol=0.02)
+    # the published pairs are those plus hand-picking noise (0.5 px plate, 1 px roadside) and one mis-click
     corr = spec.roadside.correspondences
-    und = cv2.undistortPoints(corr[:, None, 2:4], K, dist, P=K).reshape(-1, 2)
-    err = np.linalg.norm(apply_homography(H, corr[:, :2]) - und, axis=1)
+    err_road = np.linalg.norm(corr[:, 2:4] - true[:, 2:4], axis=1)
+    err_plate = np.linalg.norm(corr[:, :2] - true[:, :2], axis=1)
     bad = rt["misclick_index"]
     good = np.ones(len(corr), bool)
     if bad is not None:
         good[bad] = False
-        assert err[bad] > 15.0
-    assert np.median(err[good]) < 2.5 and err[good].max() < 6.0
+        assert 20.0 < err_road[bad] < 35.0
+    assert err_road[good].max() < 5.0 and 0.3 < np.median(err_road[good]) < 2.5
+    assert err_plate.max() < 2.5
     # H is K [r1 r2 t] times the ground map: the camera pose reproduces it
     R, t = np.asarray(rt["R_cam_from_world"]), np.asarray(rt["t_cam_from_world"])
     gm = spec.ground.ground_map()
