@@ -874,6 +874,8 @@ def generate(
     cache = Path(cache_dir) if cache_dir is not None else out / CACHE_DIR
     with _FolderLock(out):
         remove_stale_temporaries(out)
+        if not cache.resolve().is_relative_to(out.resolve()):
+            remove_stale_temporaries(cache)
         return _generate_locked(specs, out, cache, opts, rule, workers, backend, progress)
 
 
@@ -989,4 +991,8 @@ def summary(manifest: Manifest) -> str:
         lines.append(f"  {s:>8}: {c['frames']} frames, {c['objects']} objects, {c['tracks_rows']} track rows, {c['shards']} shards")
     total = sum(f.bytes for f in manifest.files)
     lines.append(f"  {len(manifest.files)} files, {total / 2**20:.1f} MiB")
+    empty = [s for s in manifest.split_rule.get("fractions", {}) if manifest.splits.get(s, {}).get("frames", 0) == 0]
+    if empty:
+        hint = " (few captures for the capture rule: consider --split-rule block:...)" if manifest.split_rule.get("kind") == "capture" else ""
+        lines.append(f"  note: no frames in split(s) {', '.join(empty)}{hint}")
     return "\n".join(lines)
