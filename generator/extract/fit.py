@@ -85,10 +85,13 @@ def _mask_rectangle(mask: np.ndarray, origin_uv: np.ndarray) -> tuple[np.ndarray
 
     Pixels are unit squares, so the rectangle is fitted on the pixel corners.
     """
-    vv, uu = np.nonzero(mask)
-    if uu.size == 0:
+    m8 = np.ascontiguousarray(mask, dtype=np.uint8)
+    contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
         c = np.asarray(origin_uv, dtype=np.float64) + np.array(mask.shape[::-1]) / 2.0 - 0.5
         return c, np.array([1.0, 0.0]), 0.0, 0.0
+    pts = np.concatenate([c.reshape(-1, 2) for c in contours])
+    uu, vv = pts[:, 0], pts[:, 1]
     corners = np.concatenate(
         [np.stack([uu + du, vv + dv], axis=1) for du, dv in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5))]
     ).astype(np.float32)
@@ -139,13 +142,17 @@ class _Template:
         self.coarse = body
         self.sigmas = sigmas
         self.fg_sum = np.zeros(chip.shape, np.float64)
+        self.cand_sum = np.zeros(chip.shape, np.float64)
+        self.ratio_sum = np.zeros(chip.shape, np.float64)
         self.fg_count = 0
+        self.seen = 0
         self.flipped = False
         self._build()
 
     def _build(self) -> None:
         chip = (self.sum / self.count).astype(np.float32)
         rr, cc = np.nonzero(self.mask)
+        self.rr, self.cc, self.flat = rr, cc, rr * self.w + cc
         xy = np.stack([cc - self.cx, rr - self.cy], axis=1).astype(np.float64)
         levels = []
         for s in self.sigmas:
@@ -170,6 +177,8 @@ class _Template:
         self.sum = self.sum[::-1, ::-1].copy()
         self.mask = self.mask[::-1, ::-1].copy()
         self.fg_sum = self.fg_sum[::-1, ::-1].copy()
+        self.cand_sum = self.cand_sum[::-1, ::-1].copy()
+        self.ratio_sum = self.ratio_sum[::-1, ::-1].copy()
         self.flipped = not self.flipped
         self._build()
 
@@ -188,6 +197,7 @@ class OrientedBoxFitter:
         margin_px: template border around the body, plate pixels.
         sigmas: blur of the coarse-to-fine alignment levels, pixels.
         max_iterations: Gauss-Newton steps per level.
+        tolerance_px: a step moving the template's far end less than this ends a level.
         min_score: NCC below which an alignment is rejected.
         confident_score: NCC above which a frame may teach the template and the size.
         template_frames: aligned frames averaged into a template before it is frozen.
@@ -197,8 +207,17 @@ class OrientedBoxFitter:
         inlier_threshold: normalised residual above which a template pixel disagrees (hidden).
         hidden_max_turn_deg: a partly hidden vehicle's box may turn at most this far from
             the motion prediction (and move a quarter width), else it counts as hidden.
+        max_background_ncc: a chip correlating with the background plate more than this
+            is the plate, not a vehicle (no template is cut from it; an aligned box on it is dropped).
+        background_tolerance: grey levels within which a pixel equals the background.
         shadow_ratio: ``(lo, hi)`` of image / background brightness that counts as shadow
             (when a background is given).
+        size_frames, size_every: the body size uses every confident frame up to
+            ``size_frames``, then every ``size_every``-th.
+        shadow_band: a pixel whose mean brightness ratio is within this of the capture's
+            shadow ratio (and a shadow candidate on most frames) is shadow, not body.
+        min_shadow_pixels, shadow_peak_share: the shadow ratio is estimated once this many
+            candidates were seen and this share of them lie within 0.05 of the peak.
         stable_area: relative blob-area change between two frames below which a
             new track is taken as fully in view and its template is cut.
     """
@@ -208,7 +227,8 @@ class OrientedBoxFitter:
         *,
         margin_px: int = 5,
         sigmas: tuple[float, ...] = (2.0, 0.0),
-        max_iterations: int = 25,
+        max_iterations: int = 15,
+        tolerance_px: float = 5e-3,
         min_score: float = 0.5,
         confident_score: float = 0.8,
         template_frames: int = 8,
@@ -216,14 +236,22 @@ class OrientedBoxFitter:
         occluded_inliers: float = 0.93,
         min_inliers: float = 0.4,
         hidden_max_turn_deg: float = 3.0,
+        max_background_ncc: float = 0.6,
+        background_tolerance: float = 12.0,
         inlier_threshold: float = 1.5,
-        shadow_ratio: tuple[float, float] = (0.35, 0.85),
+        shadow_ratio: tuple[float, float] = (0.3, 0.9),
         stable_area: float = 0.08,
         mask_grow_px: int = 0,
+        size_frames: int = 30,
+        size_every: int = 5,
+        shadow_band: float = 0.1,
+        min_shadow_pixels: int = 2000,
+        shadow_peak_share: float = 0.35,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
         self.max_iterations = int(max_iterations)
+        self.tolerance_px = float(tolerance_px)
         self.min_score = float(min_score)
         self.confident_score = float(confident_score)
         self.template_frames = int(template_frames)
@@ -231,13 +259,22 @@ class OrientedBoxFitter:
         self.occluded_inliers = float(occluded_inliers)
         self.min_inliers = float(min_inliers)
         self.hidden_max_turn_deg = float(hidden_max_turn_deg)
+        self.max_background_ncc = float(max_background_ncc)
+        self.background_tolerance = float(background_tolerance)
         self.inlier_threshold = float(inlier_threshold)
         self.shadow_ratio = shadow_ratio
         self.stable_area = float(stable_area)
         self.mask_grow_px = int(mask_grow_px)
+        self.size_frames = int(size_frames)
+        self.size_every = max(1, int(size_every))
+        self.shadow_band = float(shadow_band)
+        self.min_shadow_pixels = int(min_shadow_pixels)
+        self.shadow_peak_share = float(shadow_peak_share)
+        self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
         self._last_area: dict[int, float] = {}
+        self._colour: tuple[np.ndarray, np.ndarray] | None = None
         self._templates: dict[int, _Template] = {}
-        self._bodies: dict[int, BodyGeometry] = {}
+        self._retired: dict[int, _Template] = {}
 
     # -- public ---------------------------------------------------------------
 
@@ -277,6 +314,9 @@ class OrientedBoxFitter:
         if valid_mask is not None and valid_mask.shape != (H, W):
             raise ValueError(f"valid_mask: expected shape {(H, W)}, got {valid_mask.shape}")
         bg = to_gray(background) if background is not None else None
+        # colour frame and plate for the shadow test (this call only)
+        both_colour = background is not None and np.ndim(image) == 3 and np.ndim(background) == 3
+        self._colour = (np.asarray(image), np.asarray(background)) if both_colour else None
         coarse = coarse_boxes(blobs)
         label = _blob_label_lookup(blobs, (H, W))
         out: list[tuple] = []
@@ -315,6 +355,8 @@ class OrientedBoxFitter:
                 lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
                 continue
             c, a, score, inliers, truncated = res
+            if bg is not None and self._like_background(gray, bg, tpl, c, a):
+                continue  # the vehicle has gone and the alignment sits on the plate
             if inliers < self.occluded_inliers and not self._agrees(c, a, c0, float(_angle_of(f0)), tpl):
                 # a mostly hidden vehicle may slide along what is left of it: trust only what the motion allows
                 lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
@@ -359,9 +401,13 @@ class OrientedBoxFitter:
         probe = _Template(np.zeros((h, w), np.float32), np.ones((h, w), bool), body, ())
         A = probe.affine(center, a)
         chip = cv2.warpAffine(gray, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-        fg = self._foreground_in(blobs, bi, A, (h, w), gray, bg) >= 0.5
+        fg = self._foreground_in(blobs, bi, A, (h, w), gray, bg)[0] >= 0.5
         if fg.sum() < 20:
             return None
+        if bg is not None:
+            back = cv2.warpAffine(bg, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+            if _ncc(chip[fg], back[fg]) > self.max_background_ncc:
+                return None  # the blob is the plate itself (light change, ghost, noise): no vehicle to learn
         g = abs(self.mask_grow_px)
         if g:
             op = cv2.dilate if self.mask_grow_px > 0 else cv2.erode
@@ -376,23 +422,26 @@ class OrientedBoxFitter:
         tpl = self._templates.get(int(track_id))
         if tpl is not None:
             tpl.rotate_half_turn()
-        body = self._bodies.get(int(track_id))
-        if body is not None:
-            self._bodies[int(track_id)] = BodyGeometry(-body.offset_px, body.angle_rad, body.length_px, body.width_px, body.frames)
 
-    def body_of(self, track_id: int) -> BodyGeometry | None:
-        """The body inside the track's template frame, from every confident frame so far (None: no template)."""
+    def body_of(self, track_id: int, angle_rad: float | None = None) -> BodyGeometry | None:
+        """The body inside the track's template frame, from every confident frame so far (None: no template).
+
+        ``angle_rad``: the body axis relative to the template frame when known
+        (the direction of motion); else it comes from the coverage's moments.
+        """
         tid = int(track_id)
-        tpl = self._templates.get(tid)
-        if tpl is not None:
-            return self._estimate_body(tpl)
-        return self._bodies.get(tid)
+        tpl = self._templates.get(tid) or self._retired.get(tid)
+        if tpl is None:
+            return None
+        return self._estimate_body(tpl, angle_rad)
 
     # -- internals ------------------------------------------------------------
 
     def _retire(self, tid: int) -> None:
+        """Keep only what the size estimate needs of a finished track's template."""
         tpl = self._templates.pop(tid)
-        self._bodies[tid] = self._estimate_body(tpl)
+        tpl.levels, tpl.sum = [], None
+        self._retired[tid] = tpl
 
     def _align(self, gray, tpl: _Template, center, angle, valid_mask):
         """Inverse-compositional LK over (u, v, angle). Returns (center, angle, ncc, inlier fraction, truncated)."""
@@ -400,48 +449,45 @@ class OrientedBoxFitter:
         c = np.array(center, dtype=np.float64)
         a = float(angle)
         wts_prev = np.ones(int(tpl.mask.sum()))
+        rr, cc, idx = tpl.rr, tpl.cc, tpl.flat
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        radius = 0.5 * max(tpl.w, tpl.h)
         for lev in tpl.levels:
+            ok = self._inside(tpl.affine(c, a), tpl, rr, cc, (H, W), valid_mask)
+            if ok.sum() < 0.25 * ok.size:
+                return None
             for _ in range(self.max_iterations):
-                A = tpl.affine(c, a)
-                warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                        borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+                warped = cv2.warpAffine(gray, tpl.affine(c, a), (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
                 if lev.sigma > 0:
                     warped = cv2.GaussianBlur(warped, (0, 0), lev.sigma)
-                rr, cc = np.nonzero(tpl.mask)
-                vals = warped[rr, cc].astype(np.float64)
-                ok = self._inside(A, tpl, rr, cc, (H, W), valid_mask)
-                if ok.sum() < 0.25 * ok.size:
-                    return None
+                vals = warped.ravel()[idx].astype(np.float64)
                 wn = wts_prev * ok
-                mu = (wn * vals).sum() / max(wn.sum(), 1e-9)
-                sd = np.sqrt((wn * (vals - mu) ** 2).sum() / max(wn.sum(), 1e-9)) + 1e-6
+                sw = max(wn.sum(), 1e-9)
+                mu = (wn * vals).sum() / sw
+                sd = np.sqrt((wn * (vals - mu) ** 2).sum() / sw) + 1e-6
                 e = (vals - mu) / sd - lev.tn
                 ae = np.abs(e)
                 wts = np.where(ae <= self.huber, 1.0, self.huber / np.maximum(ae, 1e-12)) * ok
-                wts_prev = np.where(ae <= 3.0 * self.huber, 1.0, 0.0)
+                wts_prev = (ae <= 3.0 * self.huber).astype(np.float64)
                 sdw = lev.sd * wts[:, None]
-                Hm = sdw.T @ lev.sd
                 try:
-                    dp = np.linalg.solve(Hm, sdw.T @ e)
+                    dp = np.linalg.solve(sdw.T @ lev.sd, sdw.T @ e)
                 except np.linalg.LinAlgError:
                     return None
                 a = a - dp[2]
                 ca, sa = np.cos(a), np.sin(a)
                 c = c - np.array([ca * dp[0] - sa * dp[1], sa * dp[0] + ca * dp[1]])
-                radius = 0.5 * max(tpl.w, tpl.h)
-                if abs(dp[0]) + abs(dp[1]) + abs(dp[2]) * radius < 2e-3:
-                    break
                 if not np.all(np.isfinite(c)):
                     return None
+                if abs(dp[0]) + abs(dp[1]) + abs(dp[2]) * radius < self.tolerance_px:
+                    break
         A = tpl.affine(c, a)
-        warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
-        rr, cc = np.nonzero(tpl.mask)
+        warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
         ok = self._inside(A, tpl, rr, cc, (H, W), valid_mask)
         if ok.sum() < 0.25 * ok.size:
             return None
-        x = warped[rr, cc][ok].astype(np.float64)
-        t = tpl.chip[rr, cc][ok].astype(np.float64)
+        x = warped.ravel()[idx][ok].astype(np.float64)
+        t = tpl.chip.ravel()[idx][ok].astype(np.float64)
         t = (t - t.mean()) / (t.std() + 1e-6)
         inl = np.ones(x.size, bool)
         for _ in range(3):  # normalise on the pixels that agree, so a hidden part does not drag the rest
@@ -462,6 +508,16 @@ class OrientedBoxFitter:
         dc = float(np.linalg.norm(np.asarray(c) - c_pred))
         return da <= np.deg2rad(self.hidden_max_turn_deg) and dc <= 0.25 * tpl.coarse.width_px + 1.0
 
+    def _like_background(self, gray, bg, tpl: _Template, c, a) -> bool:
+        """Whether the image under the aligned template looks like the background plate there."""
+        A = tpl.affine(c, a)
+        rr, cc = np.nonzero(tpl.mask)
+        img = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        back = cv2.warpAffine(bg, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        x, b = img[rr, cc].astype(np.float64), back[rr, cc].astype(np.float64)
+        close = np.abs(x - b) <= self.background_tolerance
+        return bool(close.mean() > 0.8 and _ncc(x, b) > self.max_background_ncc)
+
     @staticmethod
     def _inside(A, tpl, rr, cc, shape, valid_mask) -> np.ndarray:
         H, W = shape
@@ -474,8 +530,13 @@ class OrientedBoxFitter:
             ok &= valid_mask[vi, ui]
         return ok
 
-    def _foreground_in(self, blobs: Blobs, bi: int, A: np.ndarray, shape, gray, bg) -> np.ndarray:
-        """Blob ``bi``'s mask (shadow removed when a background is known) in template pixels, float in [0, 1]."""
+    def _foreground_in(self, blobs: Blobs, bi: int, A: np.ndarray, shape, gray, bg):
+        """Blob ``bi``'s mask in template pixels (float in [0, 1]), with its shadow candidates.
+
+        Returns ``(fg, candidate, ratio)``: ``candidate`` marks pixels that look like a
+        cast shadow (see :func:`_shadow_pixels`; None without a background) and
+        ``ratio`` is their brightness relative to the background.
+        """
         h, w = shape
         u0, v0 = blobs.boxes_xyxy[bi, :2]
         # template (c, r) -> blob-mask pixel (u - u0, v - v0)
@@ -483,11 +544,30 @@ class OrientedBoxFitter:
         Am[:, 2] -= [u0, v0]
         fg = cv2.warpAffine(blobs.masks[bi].astype(np.float32), Am, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
-        if bg is not None:
-            img = cv2.warpAffine(gray, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-            back = cv2.warpAffine(bg, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-            fg = fg * ~_shadow_pixels(img, back, self.shadow_ratio)
-        return fg
+        if bg is None:
+            return fg, None, None
+        src_img, src_bg = self._colour if self._colour is not None else (gray, bg)
+        img = cv2.warpAffine(src_img, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        back = cv2.warpAffine(src_bg, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        cand, ratio = _shadow_pixels(img, back, self.shadow_ratio)
+        return fg, cand & (fg >= 0.5), ratio
+
+    def shadow_ratio_estimate(self) -> float | None:
+        """The capture's shadow brightness ratio: the sharp peak of the shadow candidates' ratios (None: no clear peak).
+
+        A cast shadow dims the ground by one factor everywhere in a capture (one
+        sun, one sky); a dark vehicle's own colour spreads over many ratios.
+        """
+        h = self._shadow_hist
+        total = h.sum()
+        if total < self.min_shadow_pixels:
+            return None
+        smooth = np.convolve(h, np.ones(5) / 5.0, mode="same")
+        k = int(np.argmax(smooth))
+        near = h[max(k - 5, 0) : k + 6].sum()
+        if near < self.shadow_peak_share * total:
+            return None
+        return float(_SHADOW_BINS[k] + 0.005)
 
     def _learn(self, tid, tpl: _Template, gray, bg, c, a, blobs, bi, priors, k) -> None:
         A = tpl.affine(c, a)
@@ -499,23 +579,47 @@ class OrientedBoxFitter:
             return
         if bool(blobs.touches_edge[bi]):
             return
-        tpl.fg_sum += self._foreground_in(blobs, bi, A, (tpl.h, tpl.w), gray, bg)
+        tpl.seen += 1
+        if tpl.fg_count >= self.size_frames and tpl.seen % self.size_every:
+            return  # enough frames for the size: sample the rest sparsely
+        fg, cand, ratio = self._foreground_in(blobs, bi, A, (tpl.h, tpl.w), gray, bg)
+        tpl.fg_sum += fg
         tpl.fg_count += 1
+        if cand is not None:
+            tpl.cand_sum += cand
+            tpl.ratio_sum += np.where(cand, ratio, 0.0)
+            self._shadow_hist += np.histogram(ratio[cand], bins=np.append(_SHADOW_BINS, _SHADOW_BINS[-1] + 0.01))[0]
 
-    def _estimate_body(self, tpl: _Template) -> BodyGeometry:
+    def _estimate_body(self, tpl: _Template, angle_rad: float | None = None) -> BodyGeometry:
         if tpl.fg_count < 1:
             return tpl.coarse
-        body = body_from_coverage(tpl.fg_sum / tpl.fg_count)
+        coverage = tpl.fg_sum / tpl.fg_count
+        k = self.shadow_ratio_estimate()
+        if k is not None:
+            often = tpl.cand_sum >= 0.5 * tpl.fg_count
+            mean_ratio = tpl.ratio_sum / np.maximum(tpl.cand_sum, 1.0)
+            # penumbra pixels are lighter than the umbra: the band reaches further up than down
+            shadow = often & (mean_ratio >= k - self.shadow_band) & (mean_ratio <= k + 2.0 * self.shadow_band)
+            coverage = np.where(shadow, 0.0, coverage)
+        body = body_from_coverage(coverage, angle_rad, tpl.chip)
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
 
 
-def body_from_coverage(coverage: np.ndarray) -> BodyGeometry | None:
+def body_from_coverage(
+    coverage: np.ndarray, angle_rad: float | None = None, image: np.ndarray | None = None, search_px: float = 4.0
+) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
     Args:
         coverage: ``(h, w)`` float in [0, 1], the fraction of frames each pixel was foreground.
+        angle_rad: the body axis relative to the columns when known (e.g. from the
+            direction of motion); else from the map's second moments.
+        image: ``(h, w)`` the vehicle's appearance on the same grid (the template). When
+            given, each edge moves to the strongest step of the image's mean profile within
+            ``search_px`` of the coverage edge: masks from a detector are grown by its
+            morphology, the vehicle's outline is where the image steps.
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -542,7 +646,7 @@ def body_from_coverage(coverage: np.ndarray) -> BodyGeometry | None:
     mu20 = (m * (cc - mc) ** 2).sum() / total
     mu02 = (m * (rr - mr) ** 2).sum() / total
     mu11 = (m * (cc - mc) * (rr - mr)).sum() / total
-    angle = 0.5 * np.arctan2(2.0 * mu11, mu20 - mu02)
+    angle = 0.5 * np.arctan2(2.0 * mu11, mu20 - mu02) if angle_rad is None else float(angle_rad)
     if abs(angle) > np.pi / 4:  # the long axis is the template's x axis up to a small turn
         angle -= np.sign(angle) * np.pi / 2
     # resample the map on axis-aligned lines through the centroid
@@ -566,11 +670,32 @@ def body_from_coverage(coverage: np.ndarray) -> BodyGeometry | None:
     xsel = np.abs(xs - 0.5 * (xr[0] + xr[-1])) <= 0.25 * (xr[-1] - xr[0])
     x0, x1 = _crossings(xs, aligned[ysel].mean(axis=0))
     y0, y1 = _crossings(ys, aligned[:, xsel].mean(axis=1))
+    if image is not None:
+        img = cv2.remap(np.asarray(image, dtype=np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        px = img[ysel].mean(axis=0)
+        py = img[:, xsel].mean(axis=1)
+        x0, x1 = _edge_near(xs, px, x0, search_px), _edge_near(xs, px, x1, search_px)
+        y0, y1 = _edge_near(ys, py, y0, search_px), _edge_near(ys, py, y1, search_px)
     if not (x1 > x0 and y1 > y0):
         return None
     xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     centre = np.array([mc + ca * xm - sa * ym, mr + sa * xm + ca * ym])
     return BodyGeometry(centre, float(angle), float(x1 - x0), float(y1 - y0), 0)
+
+
+def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float) -> float:
+    """Position of the strongest step of ``profile`` within ``search`` of ``at`` (parabolic peak), else ``at``."""
+    g = np.abs(np.gradient(cv2.GaussianBlur(profile.reshape(1, -1).astype(np.float32), (0, 0), 1.5).ravel()))
+    sel = np.flatnonzero(np.abs(t - at) <= search)
+    if sel.size < 3:
+        return at
+    i = sel[np.argmax(g[sel])]
+    if i in (sel[0], sel[-1]) or g[i] < 2.0 * np.median(g) + 1e-6:
+        return at  # no clear edge inside the window
+    a, b, c = g[i - 1], g[i], g[i + 1]
+    den = a - 2 * b + c
+    off = 0.5 * (a - c) / den if den < 0 else 0.0
+    return float(t[i] + off * (t[1] - t[0]))
 
 
 def _crossings(t: np.ndarray, profile: np.ndarray) -> tuple[float, float]:
@@ -592,23 +717,53 @@ def _crossings(t: np.ndarray, profile: np.ndarray) -> tuple[float, float]:
     return lo, hi
 
 
-def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float]) -> np.ndarray:
-    """Cast shadow: darker than the background by a bounded ratio, with the background's texture kept.
+_SHADOW_BINS = np.arange(0.0, 1.0, 0.01)
 
-    Texture is compared as the local NCC (7x7) of image and background; a vehicle
-    replaces the road texture, a shadow only dims it.
+
+def _ncc(a: np.ndarray, b: np.ndarray) -> float:
+    a = np.asarray(a, dtype=np.float64).ravel()
+    b = np.asarray(b, dtype=np.float64).ravel()
+    if a.size < 2:
+        return 0.0
+    a = a - a.mean()
+    b = b - b.mean()
+    den = np.sqrt((a * a).sum() * (b * b).sum())
+    return float((a * b).sum() / den) if den > 1e-9 else 0.0
+
+
+def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Shadow candidates: the background dimmed by a bounded, colour-neutral factor, with no new edges.
+
+    Returns ``(candidate, ratio)``: bool ``(h, w)`` and the brightness ratio image / background.
+    A dark, flat vehicle part passes this test too; the capture-wide shadow ratio
+    (:meth:`OrientedBoxFitter.shadow_ratio_estimate`) separates the two.
+
+    Args:
+        img, back: ``(h, w, 3)`` BGR (or ``(h, w)`` grey) float chips of the frame and the background.
+        ratio: ``(lo, hi)`` bounds of image / background brightness in a shadow.
+
+    A shadow scales every channel by about the same factor (skylight makes it a
+    little bluer, allowed for) and keeps the background's edges, only weaker; a
+    vehicle brings its own colour or its own edges.
     """
     lo, hi = ratio
-    r = img / np.maximum(back, 1.0)
-    dim = (r >= lo) & (r <= hi)
-    k = (7, 7)
-    mi, mb = cv2.blur(img, k), cv2.blur(back, k)
-    cov = cv2.blur(img * back, k) - mi * mb
-    vi = cv2.blur(img * img, k) - mi * mi
-    vb = cv2.blur(back * back, k) - mb * mb
-    ncc = cov / np.sqrt(np.maximum(vi * vb, 1e-6))
-    textured = vb > 4.0
-    return dim & ((ncc > 0.6) | ~textured)
+    img = np.asarray(img, dtype=np.float32)
+    back = np.asarray(back, dtype=np.float32)
+    if img.ndim == 3:
+        r = img / np.maximum(back, 4.0)
+        lum = r.mean(axis=2)
+        neutral = (r.max(axis=2) - r.min(axis=2)) <= 0.25 * np.maximum(lum, 1e-3) + 0.05
+        gi, gb = img.mean(axis=2), back.mean(axis=2)
+    else:
+        lum = img / np.maximum(back, 4.0)
+        neutral = np.ones(img.shape, bool)
+        gi, gb = img, back
+    dim = (lum >= lo) & (lum <= hi)
+    edges_i = np.abs(cv2.Laplacian(gi, cv2.CV_32F, ksize=3))
+    edges_b = np.abs(cv2.Laplacian(gb, cv2.CV_32F, ksize=3))
+    k = (5, 5)
+    flat = cv2.blur(edges_i, k) <= cv2.blur(edges_b, k) * np.maximum(lum, 0.3) * 1.5 + 6.0
+    return dim & neutral & flat, lum
 
 
 def _nearest_blob(coarse: OrientedBoxes, c0: np.ndarray, gate: float, taken: np.ndarray) -> int:

@@ -112,6 +112,7 @@ def track_frames(
     fitter: OrientedBoxFitter | None = None,
     tracker: Tracker | None = None,
     min_rows: int = 3,
+    min_confidence: float = 0.7,
     on_frame: Callable[[FrameInput, TrackStates, OrientedBoxFitter], None] | None = None,
 ) -> PlateTracks:
     """Fit and track every frame; return the tracks with their rigid bodies applied.
@@ -120,7 +121,8 @@ def track_frames(
         frames: detected frames in time order.
         fitter, tracker: the stages (defaults when None; the tracker's plate size
             is taken from the first frame).
-        min_rows: tracks with fewer measured rows are dropped (flicker).
+        min_rows: tracks with fewer template-matched rows are dropped (flicker, clutter).
+        min_confidence: tracks whose median template score is lower are dropped.
         on_frame: called after each frame with its input, the track states and
             the fitter (for overlays).
     """
@@ -145,16 +147,25 @@ def track_frames(
         store.add(fr.frame, states, templated)
         if on_frame is not None:
             on_frame(fr, states, fitter)
-    return _assemble(store, fitter, plate_size, min_rows)
+    return _assemble(store, fitter, plate_size, min_rows, min_confidence)
 
 
-def _assemble(store: _Rows, fitter: OrientedBoxFitter, plate_size: tuple[int, int], min_rows: int) -> PlateTracks:
+def _assemble(store: _Rows, fitter: OrientedBoxFitter, plate_size: tuple[int, int], min_rows: int, min_confidence: float) -> PlateTracks:
     cols: dict[str, list] = {k: [] for k in ("frame", "time", "center", "angle", "L", "W", "score", "trunc", "occ", "id", "front")}
-    tracks = [(rows[0][1], tid) for tid, rows in store.rows.items() if tid in store.confirmed and len(rows) >= min_rows]
+    tracks = []
+    for tid, rows in store.rows.items():
+        if tid not in store.confirmed or len(rows) < min_rows:
+            continue
+        aligned = np.array([r[6] for r in rows if r[9]])
+        # a vehicle is seen whole and matched by its own template on most of its rows;
+        # flicker, ghosts and clutter cut by the edge are not
+        if aligned.size < min_rows or np.median(aligned) < min_confidence:
+            continue
+        tracks.append((rows[0][1], tid))
     for new_id, (_, tid) in enumerate(sorted(tracks), start=1):
         rows = store.rows[tid]
-        body = fitter.body_of(tid)
         templated = np.array([r[9] for r in rows])
+        body = fitter.body_of(tid, _axis_from_motion(rows, templated))
         coarse_l = np.array([r[4] for r in rows])
         coarse_w = np.array([r[5] for r in rows])
         if body is not None and body.frames > 0:
@@ -213,6 +224,36 @@ def _assemble(store: _Rows, fitter: OrientedBoxFitter, plate_size: tuple[int, in
         front_known=arr("front", bool),
         plate_size=plate_size,
     )
+
+
+def _axis_from_motion(rows: list[list], templated: np.ndarray, half_window: int = 5, min_turn_deg: float = 0.5) -> float | None:
+    """The body axis relative to the template frame, from the direction of motion on straight stretches.
+
+    A point of a rigid body driving straight moves along the body axis, so the
+    angle between the template centre's displacement over a few frames and the
+    template's axis is the template's tilt on the body (the median over every
+    straight stretch where the vehicle moved at least a fifth of its width).
+    Returns None when the track never drove straight far enough (e.g. it stood).
+    """
+    idx = np.flatnonzero(templated)
+    if idx.size < 2 * half_window + 1:
+        return None
+    c = np.array([rows[i][2] for i in idx], dtype=np.float64)
+    a = np.array([rows[i][3] for i in idx], dtype=np.float64)
+    frames = np.array([rows[i][0] for i in idx])
+    width = float(np.median([rows[i][5] for i in idx]))
+    k = half_window
+    d = c[2 * k :] - c[: -2 * k]
+    gap = frames[2 * k :] - frames[: -2 * k]
+    turn = np.abs(a[2 * k :] - a[: -2 * k])
+    moved = np.linalg.norm(d, axis=1)
+    ok = (moved >= 0.2 * width) & (turn <= np.deg2rad(min_turn_deg)) & (gap == 2 * k)
+    if ok.sum() < 5:
+        return None
+    heading = np.arctan2(d[ok, 1], d[ok, 0])
+    diff = heading - a[k:-k][ok]
+    axial = np.angle(np.exp(2j * diff)) / 2.0  # driving backwards is the same axis
+    return float(np.median(axial))
 
 
 def _anchor_truncated(c, a_rect, rect_len, rect_wid, a, length, plate_size) -> np.ndarray:
@@ -401,14 +442,22 @@ def run_extract(spec, out_dir, *, overlay: bool = False, progress: bool = True) 
     regs: list = []
     started = time.perf_counter()
 
+    if spec.drone.background is not None:
+        from truebox.generator.extract.background import BackgroundModel
+
+        background = BackgroundModel.from_plate(front.load_plate(spec.drone.background))
+    else:
+        background = front.median_background(spec.drone.video, fps=spec.fps)
+    plate_bg = background.image
+
     def frames():
-        for det in front.iter_detections(spec, progress=progress):
+        for det in front.iter_detections(spec, progress=progress, background=background):
             regs.append(det.registration)
             if not det.registration.ok:
                 continue
             yield FrameInput(
                 frame=int(det.frame.index), time_s=float(det.frame.time_s), image=det.plate_image, blobs=det.blobs,
-                valid_mask=det.valid_mask, background=getattr(det, "background", None),
+                valid_mask=det.valid_mask, background=plate_bg,
             )  # fmt: skip
 
     sink = None
