@@ -93,12 +93,11 @@ def test_cli_on_a_capture_folder(tmp_path) -> None:
     cap = tmp_path / "cap"
     cap.mkdir()
     pq.write_table(table, cap / "truth.parquet")
-    assert main(["report", str(cap), "--max-tracks", "0"]) == 0
-    assert (cap / "report" / "summary.json").is_file()
-    out = tmp_path / "elsewhere"
-    assert main(["report", "--tracks", str(cap / "truth.parquet"), "--out", str(out), "--max-tracks", "0"]) == 0
-    assert json.loads((out / "summary.json").read_text())["n_tracks"] == 2
+    assert main(["report", str(cap), "--max-tracks", "0"]) == 0  # a capture folder: truth.parquet found
+    doc = json.loads((cap / "report" / "summary.json").read_text())
+    assert doc["n_tracks"] == 2 and doc["files"] == ["trajectories.png", "summary.json", "summary.md"]
     assert main(["report", str(tmp_path / "nothing")]) == 1
+    assert main(["report", "--tracks", str(tmp_path / "missing.parquet")]) == 1
 
 
 def test_summary_without_motion_columns() -> None:
