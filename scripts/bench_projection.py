@@ -30,7 +30,7 @@ import numpy as np
 from truebox.generator.geometry import apply_homography, box_corners
 from truebox.generator.roadside.calibration import RoadsideCalibration, calibrate, calibrate_points
 from truebox.generator.roadside.homography import fit_homography_plain
-from truebox.generator.roadside.labels import FrameGeometry, TrackSeries, TrackStates, label_frames, label_states
+from truebox.generator.roadside.labels import FrameGeometry, TrackStates, label_frames, label_states
 from truebox.generator.roadside.lens import LensModel
 from truebox.generator.roadside.pose import pose_from_homography
 from truebox.generator.spec import VehicleClass
