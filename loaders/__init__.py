@@ -8,22 +8,28 @@ extraction pipeline (no OpenCV, PyAV or onnxruntime), so training code stays lig
     loader = torch.utils.data.DataLoader(ds, batch_size=8, num_workers=4, collate_fn=collate_frames)
 """
 
-from truebox.loaders.collate import collate_frames, concat_objects
+from truebox.loaders.collate import TargetList, collate_frames, concat_objects
 from truebox.loaders.datasets import FrameDataset, FrameStream, RowGroupShuffleSampler
+from truebox.loaders.drone import DroneChipDataset, DroneViewDataset, PlateImages
 from truebox.loaders.frames import FrameBlock, ObjectFilter, object_keys
 from truebox.loaders.shards import ShardError, ShardIndex, find_shards
-from truebox.loaders.transforms import RandomHorizontalFlip, SanitizeObjects, select_objects
+from truebox.loaders.transforms import QuadsFromPoints, RandomHorizontalFlip, SanitizeObjects, select_objects
 
 __all__ = [
+    "DroneChipDataset",
+    "DroneViewDataset",
     "FrameBlock",
     "FrameDataset",
     "FrameStream",
     "ObjectFilter",
+    "PlateImages",
+    "QuadsFromPoints",
     "RandomHorizontalFlip",
     "RowGroupShuffleSampler",
     "SanitizeObjects",
     "ShardError",
     "ShardIndex",
+    "TargetList",
     "collate_frames",
     "concat_objects",
     "find_shards",

@@ -29,3 +29,27 @@ def test_concat_objects_indexes_the_batch(dataset_dir):
     assert out["boxes"].shape == (sum(counts), 4) and out["cuboids"].shape == (sum(counts), 8, 2)
     assert out["batch_index"].tolist() == [i for i, c in enumerate(counts) for _ in range(c)]
     assert torch.equal(out["speed_mps"], torch.cat([t["speed_mps"] for t in targets]))
+
+
+def test_targets_cross_processes_as_the_same_tv_tensors(dataset_dir):
+    import io
+    import pickle
+    from multiprocessing.reduction import ForkingPickler
+
+    from torchvision import tv_tensors
+
+    _, targets = collate_frames([FrameDataset(dataset_dir[0], "train")[i] for i in range(4)])
+    buf = io.BytesIO()
+    ForkingPickler(buf).dump(targets)
+    back = pickle.loads(buf.getvalue())
+    assert len(back) == len(targets)
+    for a, b in zip(targets, back):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert type(a[k]) is type(b[k]), k
+            if isinstance(a[k], torch.Tensor):
+                assert torch.equal(a[k].as_subclass(torch.Tensor), b[k].as_subclass(torch.Tensor)), k
+            else:
+                assert a[k] == b[k]
+        assert b["quads"].format == tv_tensors.BoundingBoxFormat.XYXYXYXY and b["boxes"].canvas_size == a["boxes"].canvas_size
+        assert b["quads"].clamping_mode is None and b["cuboids"].canvas_size == a["cuboids"].canvas_size
