@@ -323,7 +323,8 @@ def _render(scenario, out, seed, seconds, size, gsd, fps, roadside, gps, dropped
             "track_id": v.track_id, "point": scene.gps_point, "point_offset_m": refs[scene.gps_point],
             "origin": {"lat": scene.origin_lat_lon[0], "lon": scene.origin_lat_lon[1], "alt": 0.0},
             "rate_hz": noise.rate_hz, "clock_offset_s": noise.clock_offset_s, "sigma_m": noise.sigma_m,
-            "bias_m": list(noise.offset_m), "drift_sigma_mps": noise.drift_sigma_mps,
+            "bias_m": list(noise.offset_m), "drift_sigma_mps": noise.drift_sigma_mps, "sigma_speed_mps": noise.sigma_speed_mps,
+            "sigma_heading_deg": noise.sigma_heading_deg,
             "drift_m": log.drift_m.round(6).tolist(), "true_xy_m": log.true_xy_m.round(6).tolist(),
             "note": "GPS time_s = drone time_s + clock_offset_s; drift_m (east, north) is added before the white noise",
         })  # fmt: skip

@@ -27,6 +27,7 @@ class GpsNoise:
     drift_sigma_mps: float = 0.01  # random-walk rate of the drift
     offset_m: tuple[float, float] = (0.0, 0.0)  # constant bias of the drift, metres east / north
     sigma_speed_mps: float = 0.05
+    sigma_heading_deg: float = 0.3
     clock_offset_s: float = 0.0  # GPS time = drone time + offset
 
 
@@ -76,7 +77,9 @@ def simulate_gps(
     xy = p.xy_m + drift + rng.standard_normal((n, 2)) * noise.sigma_m
     lat, lon, _ = pymap3d.enu2geodetic(xy[:, 0], xy[:, 1], np.zeros(n), origin_lat_lon[0], origin_lat_lon[1], 0.0)
     speed = np.abs(p.speed_mps + rng.standard_normal(n) * noise.sigma_speed_mps)
-    heading = np.where(np.isfinite(p.heading_rad), np.mod(90.0 - np.rad2deg(p.heading_rad), 360.0), np.nan)
+    # course over ground: noisier at low speed, undefined at standstill
+    course_noise = rng.standard_normal(n) * noise.sigma_heading_deg * np.maximum(1.0, 2.0 / np.maximum(p.speed_mps, 1e-3))
+    heading = np.where(np.isfinite(p.heading_rad), np.mod(90.0 - np.rad2deg(p.heading_rad) + course_noise, 360.0), np.nan)
     return GpsLog(gps_t, np.asarray(lat), np.asarray(lon), speed, heading, np.full(n, 4, np.int64), drift, p.xy_m)
 
 
@@ -87,7 +90,7 @@ def write_gps_csv(log: GpsLog, path: Path) -> None:
     wr.writerow(GPS_COLUMNS)
     for i in range(log.time_s.shape[0]):
         hd = "" if not np.isfinite(log.heading_deg[i]) else f"{log.heading_deg[i]:.3f}"
-        wr.writerow([f"{log.time_s[i]:.3f}", f"{log.lat[i]:.9f}", f"{log.lon[i]:.9f}", f"{log.speed_mps[i]:.3f}", hd, int(log.fix[i])])
+        wr.writerow([f"{round(float(log.time_s[i]), 3) + 0.0:.3f}", f"{log.lat[i]:.9f}", f"{log.lon[i]:.9f}", f"{log.speed_mps[i]:.3f}", hd, int(log.fix[i])])
     tmp = Path(path).with_name(f".{Path(path).name}.part")
     tmp.write_text(buf.getvalue(), encoding="utf-8")
     os.replace(tmp, path)

@@ -261,7 +261,7 @@ def _build_mcity(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
         track_id=1, cls="truck", length_m=L, width_m=W, height_m=3.5,
         trajectory=BicycleTrajectory(
             start_xy_m=(start_x, lane), start_yaw_rad=np.pi, start_s_m=0.0, speed_mps=v0,
-            speed_ramps=speed, curvature_ramps=_turn_ramps(s_turn, np.pi / 2, radius, ramp), rear_axle_m=rear - 0.0,
+            speed_ramps=speed, curvature_ramps=_turn_ramps(s_turn, np.pi / 2, radius, ramp), rear_axle_m=rear,
         ),
     )  # fmt: skip
     # the standing car with the camera, eastbound at the west side

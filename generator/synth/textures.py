@@ -224,15 +224,23 @@ def paint_plate(
     edge_n = smooth_noise(rng, shape, max(2.0, 1.2 / m_per_px), octaves=2)
     shadow = np.zeros(shape, np.float32)
     for t in trees:
-        r = np.hypot(X - t.x_m, Y - t.y_m)
-        rr = t.radius_m * (1.0 + 0.12 * edge_n)
+        # work only in the window that the canopy and its shadow can reach
+        reach = 1.3 * t.radius_m + 0.01
+        near = (np.abs(X - t.x_m - 0.3 * t.radius_m) < reach + 0.6 * t.radius_m) & (np.abs(Y - t.y_m) < reach + 0.4 * t.radius_m)
+        rows, cols = np.flatnonzero(near.any(axis=1)), np.flatnonzero(near.any(axis=0))
+        if rows.size == 0 or cols.size == 0:
+            continue
+        win = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        Xw, Yw, en, lf = X[win], Y[win], edge_n[win], leaf[win]
+        r = np.hypot(Xw - t.x_m, Yw - t.y_m)
+        rr = t.radius_m * (1.0 + 0.12 * en)
         a = edge_alpha((rr - r) / mpp)
         shade = np.clip(1.0 - 0.35 * (r / t.radius_m), 0.5, 1.0)
-        col = np.stack([30 + 12 * leaf, 78 + 25 * leaf, 52 + 15 * leaf], axis=-1) * shade[..., None]
-        tree_bgr = tree_bgr * (1 - a[..., None]) + col * a[..., None]
-        tree_alpha = np.maximum(tree_alpha, a)
-        rs = np.hypot(X - t.x_m - 0.55 * t.radius_m, Y - t.y_m + 0.35 * t.radius_m)
-        shadow = np.maximum(shadow, edge_alpha((t.radius_m * (1.0 + 0.12 * edge_n) - rs) / (3 * mpp)))
+        col = np.stack([30 + 12 * lf, 78 + 25 * lf, 52 + 15 * lf], axis=-1) * shade[..., None]
+        tree_bgr[win] = tree_bgr[win] * (1 - a[..., None]) + col * a[..., None]
+        tree_alpha[win] = np.maximum(tree_alpha[win], a)
+        rs = np.hypot(Xw - t.x_m - 0.55 * t.radius_m, Yw - t.y_m + 0.35 * t.radius_m)
+        shadow[win] = np.maximum(shadow[win], edge_alpha((rr - rs) / (3 * mpp)))
     img *= (1.0 - 0.45 * shadow)[..., None]
     ground = np.clip(img + 0.5, 0, 255).astype(np.uint8)
     return PlateLayers(ground=ground, tree_bgr=np.clip(tree_bgr, 0, 255).astype(np.uint8), tree_alpha=tree_alpha)
