@@ -328,6 +328,18 @@ def _outliers(t: np.ndarray, z: np.ndarray, sigma: np.ndarray, k: float = 6.0) -
     return bad
 
 
+def _measurement_noise(t: np.ndarray, v: np.ndarray) -> float:
+    """Noise std for the filter: the white part (third differences) or, when the
+    errors are correlated from frame to frame (a box that wanders slowly), the
+    robust spread around a 1 s local quadratic, whichever is larger."""
+    white = estimate_noise_std(t, v)
+    if v.size < 8:
+        return white
+    res = v - SavgolSmoother(half_width_s=0.5, polyorder=2).fit(t, v[:, None])[0, :, 0]
+    slow = 1.4826 * float(np.median(np.abs(res - np.median(res))))
+    return float(np.nanmax([white, slow]))
+
+
 def estimate_noise_std(time_s: np.ndarray, values: np.ndarray) -> float:
     """Robust white-noise std of a smooth signal from its third differences.
 
@@ -400,7 +412,7 @@ class RtsSmoother:
         axle_psd: float = 1e-4,
         causal: bool = False,
         adapt: bool = True,
-        scales: tuple[float, ...] = (0.3, 1.0, 3.0, 10.0),
+        scales: tuple[float, ...] = (0.3, 1.0, 3.0),
     ):
         self.position_noise_m = position_noise_m
         self.yaw_noise_rad = yaw_noise_rad
@@ -578,11 +590,11 @@ class RtsSmoother:
         head = slice(None) if not self.causal else slice(0, int(np.searchsorted(t, t[0] + 2.0, side="right")))
         r_pos = self.position_noise_m
         if r_pos is None:
-            r_pos = np.nanmean([estimate_noise_std(t[head], x[head]), estimate_noise_std(t[head], y[head])])
+            r_pos = np.nanmean([_measurement_noise(t[head], x[head]), _measurement_noise(t[head], y[head])])
             r_pos = 0.02 if not np.isfinite(r_pos) else r_pos
         r_yaw = self.yaw_noise_rad
         if r_yaw is None:
-            r_yaw = estimate_noise_std(t[head], yaw[head])
+            r_yaw = _measurement_noise(t[head], yaw[head])
             r_yaw = 0.003 if not np.isfinite(r_yaw) else r_yaw
         r_pos, r_yaw = max(r_pos, 2e-3), max(r_yaw, 3e-4)
         R = np.broadcast_to(np.diag([r_pos**2, r_pos**2, r_yaw**2]), (n, 3, 3)).copy()
