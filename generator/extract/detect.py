@@ -159,10 +159,12 @@ class MotionDetector:
         """Blobs of moving vehicles in one stabilised frame.
 
         Args:
-            plate_image: ``(Hp, Wp, 3)`` uint8 BGR, the frame warped onto the plate grid.
+            plate_image: ``(Hp, Wp, 3)`` uint8 BGR, the frame warped onto the plate grid,
+                or already on the downscaled grid ``work_size`` (warped there directly,
+                which is much cheaper for large plates).
             frame: its frame index (or the Frame).
             time_s: its time, seconds.
-            valid_mask: ``(Hp, Wp)`` bool, plate pixels the frame covers (default all).
+            valid_mask: ``(Hp, Wp)`` (or work-grid) bool, pixels the frame covers (default all).
 
         Returns:
             Blobs in plate pixels, metres measured through the ground map.
@@ -171,19 +173,28 @@ class MotionDetector:
         img = np.asarray(plate_image)
         if img.ndim == 2:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-        if img.shape[:2] != (self.plate_size[1], self.plate_size[0]) or img.shape[2] != 3:
+        plate_hw = (self.plate_size[1], self.plate_size[0])
+        work_hw = (self.work_size[1], self.work_size[0])
+        if img.ndim != 3 or img.shape[2] != 3 or img.shape[:2] not in (plate_hw, work_hw):
             raise ValueError(
-                f"frame {index}: plate_image has shape {img.shape}, expected ({self.plate_size[1]}, {self.plate_size[0]}, 3)"
+                f"frame {index}: plate_image has shape {img.shape}, expected ({plate_hw[0]}, {plate_hw[1]}, 3) "
+                f"(the plate grid) or ({work_hw[0]}, {work_hw[1]}, 3) (its work_size)"
             )
-        f = cv2.resize(img, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        if img.shape[:2] == work_hw:
+            f = img.astype(np.float32)
+        else:
+            f = cv2.resize(img, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32)
         if self.blur_frame:
             f = cv2.GaussianBlur(f, (5, 5), self.blur_px)
         valid = self._static_valid.copy()
         if valid_mask is not None:
             vm = np.asarray(valid_mask)
-            if vm.shape != img.shape[:2]:
-                raise ValueError(f"frame {index}: valid_mask has shape {vm.shape}, expected {img.shape[:2]}")
-            vsmall = cv2.resize(vm.astype(np.uint8), self.work_size, interpolation=cv2.INTER_NEAREST).astype(bool)
+            if vm.shape == work_hw:
+                vsmall = vm.astype(bool)
+            elif vm.shape == plate_hw:
+                vsmall = cv2.resize(vm.astype(np.uint8), self.work_size, interpolation=cv2.INTER_NEAREST).astype(bool)
+            else:
+                raise ValueError(f"frame {index}: valid_mask has shape {vm.shape}, expected {plate_hw} or {work_hw}")
             valid &= cv2.erode(vsmall.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         if not valid.any():
             return Blobs.empty(index, time_s)
@@ -277,18 +288,24 @@ class MotionDetector:
         if markers.sum() < 2:
             return fg
         seeds = markers[lab]
-        # nearest marker of every pixel (labels of the zero pixels' components)
-        _, near = cv2.distanceTransformWithLabels((~seeds).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_CCOMP)
-        # only blobs that hold two markers are cut
-        nb, blob = cv2.connectedComponents(fg, connectivity=8)
-        per_blob = np.zeros(nb, np.int64)
-        np.add.at(per_blob, np.unique(blob[seeds] * (1 << 20) + near[seeds]) >> 20, 1)
-        multi = per_blob[blob] >= 2
-        cut = np.zeros_like(fg, bool)
-        cut[:, :-1] |= near[:, :-1] != near[:, 1:]
-        cut[:-1, :] |= near[:-1, :] != near[1:, :]
-        out = fg.copy()
-        out[cut & multi & (fg > 0)] = 0
+        nb, blob, bstats, _ = cv2.connectedComponentsWithStats(fg, connectivity=4)
+        pairs = np.unique(blob[seeds].astype(np.int64) * n + lab[seeds])
+        count = np.bincount(pairs // n, minlength=nb)
+        out = fg
+        for b in np.flatnonzero(count >= 2):
+            if b == 0:
+                continue
+            x, y, w, h = bstats[b, :4]
+            inside = blob[y : y + h, x : x + w] == b
+            sd = seeds[y : y + h, x : x + w] & inside
+            # nearest marker of every pixel: labels of the marker pixels' components
+            _, near = cv2.distanceTransformWithLabels((~sd).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_CCOMP)
+            cut = np.zeros((h, w), bool)
+            cut[:, :-1] |= near[:, :-1] != near[:, 1:]
+            cut[:-1, :] |= near[:-1, :] != near[1:, :]
+            if out is fg:
+                out = fg.copy()
+            out[y : y + h, x : x + w][cut & inside] = 0
         return out
 
     def _measure(self, fg: np.ndarray, fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, index: int, time_s: float) -> Blobs:

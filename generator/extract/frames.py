@@ -167,7 +167,6 @@ class FrameSource:
         except av.error.FFmpegError as exc:
             raise VideoError(f"{self.path}: cannot open the video ({exc})") from exc
         last_good: float | None = None
-        half = 0.5 / self._fps
         try:
             st = container.streams.video[0]
             st.thread_type = "AUTO"
@@ -187,9 +186,9 @@ class FrameSource:
                     continue
                 t = (f.pts - self._start_pts) * self._time_base
                 last_good = t
-                if self.start_s is not None and t < self.start_s - half:
+                if self.start_s is not None and t < self.start_s - 1e-6:
                     continue
-                if self.end_s is not None and t >= self.end_s - half:
+                if self.end_s is not None and t >= self.end_s - 1e-6:
                     return
                 index = int(round(t * self._fps))
                 if index % self.stride:

@@ -15,6 +15,7 @@ import queue
 import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -53,25 +54,41 @@ class RegistrationError(ValueError):
     """Too many frames of a capture could not be registered to the plate."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Detected:
     """One frame after stabilisation and detection.
 
     Attributes:
         frame: the decoded frame.
         registration: its frame -> plate registration.
-        plate_image: ``(Hp, Wp, 3)`` uint8 BGR, the frame resampled on the plate grid
-            (``(0, 0, 3)`` when the frame is not registered).
-        valid_mask: ``(Hp, Wp)`` bool, plate pixels the frame covers (``(0, 0)`` when
-            not registered).
         blobs: the vehicle blobs, plate pixels (empty when not registered).
+        plate_size: ``(width, height)`` of the plate grid.
+        plate_image: ``(Hp, Wp, 3)`` uint8 BGR, the frame resampled on the plate grid
+            (``(0, 0, 3)`` when the frame is not registered). Resampled on first use:
+            detection works on a downscaled grid, so a consumer that does not need
+            the full-resolution image does not pay for it.
+        valid_mask: ``(Hp, Wp)`` bool, plate pixels the frame covers (``(0, 0)`` when
+            not registered); computed on first use.
     """
 
     frame: Frame
     registration: Registration
-    plate_image: np.ndarray
-    valid_mask: np.ndarray
     blobs: Blobs
+    plate_size: tuple[int, int]
+
+    @cached_property
+    def plate_image(self) -> np.ndarray:
+        if not self.registration.ok:
+            return np.zeros((0, 0, 3), np.uint8)
+        image = self.frame.image if self.frame.image.ndim == 3 else cv2.cvtColor(self.frame.image, cv2.COLOR_GRAY2BGR)
+        return warp_to_plate(image, self.registration, self.plate_size)
+
+    @cached_property
+    def valid_mask(self) -> np.ndarray:
+        if not self.registration.ok:
+            return np.zeros((0, 0), bool)
+        h, w = self.frame.image.shape[:2]
+        return valid_mask_for(self.registration, (w, h), self.plate_size)
 
 
 # -- inputs -------------------------------------------------------------------
@@ -167,16 +184,45 @@ def _prefetch(items: Iterable, depth: int) -> Iterator:
                 t.join(timeout=0.05)
 
 
-def _moving_mask(blobs: Blobs, plate_size: tuple[int, int], grow_px: int) -> np.ndarray | None:
+def _moving_mask(blobs: Blobs, det: MotionDetector, grow_px: int) -> np.ndarray | None:
+    """Boxes of the blobs grown by ``grow_px`` plate pixels, on the detector's work grid."""
     if len(blobs) == 0:
         return None
-    w, h = plate_size
+    w, h = det.work_size
+    sx, sy = w / det.plate_size[0], h / det.plate_size[1]
     m = np.zeros((h, w), bool)
-    for (u0, v0, u1, v1), mk in zip(blobs.boxes_xyxy.astype(int), blobs.masks):
-        a0, b0 = max(0, u0 - grow_px), max(0, v0 - grow_px)
-        a1, b1 = min(w, u1 + grow_px), min(h, v1 + grow_px)
+    for u0, v0, u1, v1 in blobs.boxes_xyxy:
+        a0, b0 = max(0, int((u0 - grow_px) * sx)), max(0, int((v0 - grow_px) * sy))
+        a1, b1 = min(w, int(np.ceil((u1 + grow_px) * sx))), min(h, int(np.ceil((v1 + grow_px) * sy)))
         m[b0:b1, a0:a1] = True
     return m
+
+
+def _warp_to_work(image: np.ndarray, reg: Registration, det: MotionDetector) -> tuple[np.ndarray, np.ndarray]:
+    """The frame resampled straight onto the detector's downscaled plate grid, and its coverage there.
+
+    The frame is first reduced by area averaging to about the work scale (no
+    aliasing), then warped; both are far cheaper than a full-resolution warp.
+    """
+    if image.ndim == 2:
+        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    h, w = image.shape[:2]
+    ww, wh = det.work_size
+    S_work = np.diag([ww / det.plate_size[0], wh / det.plate_size[1], 1.0])
+    s = min(1.0, max(S_work[0, 0], S_work[1, 1]) * 1.25)
+    if s < 1.0:
+        small = cv2.resize(image, (max(8, int(round(w * s))), max(8, int(round(h * s)))), interpolation=cv2.INTER_AREA)
+        S_frame = np.diag([small.shape[1] / w, small.shape[0] / h, 1.0])
+    else:
+        small, S_frame = image, np.eye(3)
+    H = S_work @ reg.H_plate_from_frame @ np.linalg.inv(S_frame)
+    work = cv2.warpPerspective(small, H, (ww, wh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    sh, sw = small.shape[:2]
+    corners = np.array([[2, 2], [sw - 3, 2], [sw - 3, sh - 3], [2, sh - 3]], float)  # off the blended border
+    q = cv2.perspectiveTransform(corners.reshape(-1, 1, 2), H).reshape(-1, 2)
+    valid = np.zeros((wh, ww), np.uint8)
+    cv2.fillConvexPoly(valid, np.round(q * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+    return work, valid.astype(bool)
 
 
 def _check_bad(bad: list[tuple[int, float, str]], limit: float, video: Path, seen: int) -> None:
@@ -265,7 +311,7 @@ def iter_detections(
     plate_size = background.size
     stab = Stabilizer(background.image, roi=spec.drone.roi, **(stabilizer_options or {}))
     det = MotionDetector(background, spec.ground.ground_map(), spec.vehicles.classes, roi=spec.drone.roi, **(detector_options or {}))
-    grow = int(np.ceil(0.5 / det.plate_m_per_px))  # half a metre around each blob
+    grow = int(np.ceil(0.5 / det.plate_m_per_px))  # half a metre around each blob, plate pixels
     bad: list[tuple[int, float, str]] = []
     return DetectionStream(src, _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress), bad)
 
@@ -280,8 +326,6 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
         from tqdm import tqdm
 
         frames = tqdm(frames, total=expected, unit="frame", desc=f"detect {video.name}", leave=False)
-    empty_img = np.zeros((0, 0, 3), np.uint8)
-    empty_mask = np.zeros((0, 0), bool)
     for frame in frames:
         seen += 1
         reg = stab.estimate(frame, moving)
@@ -290,14 +334,12 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
             if expected:
                 _check_bad(bad, max_bad_fraction * expected, video, seen)
             moving = None
-            yield Detected(frame, reg, empty_img, empty_mask, Blobs.empty(frame.index, frame.time_s))
+            yield Detected(frame, reg, Blobs.empty(frame.index, frame.time_s), plate_size)
             continue
-        image = frame.image if frame.image.ndim == 3 else cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
-        plate_image = warp_to_plate(image, reg, plate_size)
-        valid = valid_mask_for(reg, src.size, plate_size)
-        blobs = det.detect(plate_image, frame.index, frame.time_s, valid)
-        moving = _moving_mask(blobs, plate_size, grow)
-        yield Detected(frame, reg, plate_image, valid, blobs)
+        work_image, work_valid = _warp_to_work(frame.image, reg, det)
+        blobs = det.detect(work_image, frame.index, frame.time_s, work_valid)
+        moving = _moving_mask(blobs, det, grow)
+        yield Detected(frame, reg, blobs, plate_size)
     _check_bad(bad, max_bad_fraction * max(seen, 1), video, seen)
     if src.stopped_early_at_s is not None:
         log.warning("%s; stopped there", src.stop_reason)
@@ -429,10 +471,7 @@ def detect_to_dir(spec: CaptureSpec, out_dir: str | os.PathLike, overlay: bool =
         stream = iter_detections(spec, **options)
         for d in stream:
             if overlay and ov is None:
-                size = d.plate_image.shape[1::-1] if d.plate_image.size else None
-                if size is None:
-                    size = (cv2.imread(str(spec.drone.background), cv2.IMREAD_REDUCED_COLOR_2).shape[1::-1]) if spec.drone.background else (1280, 720)
-                ov = _Overlay(temps[OVERLAY_FILE], tuple(int(x) for x in size), fps or FrameSource(spec.drone.video).fps)
+                ov = _Overlay(temps[OVERLAY_FILE], d.plate_size, fps or stream.source.fps)
             r = d.registration
             summary["frames"] += 1
             summary["registered"] += int(r.ok)

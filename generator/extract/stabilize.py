@@ -160,6 +160,8 @@ class Stabilizer:
             self._ecc_plate = cv2.resize(self.plate_gray, None, fx=ecc_scale, fy=ecc_scale, interpolation=cv2.INTER_AREA)
             self._ecc_mask = None if roi_full is None else cv2.resize(roi_full, (self._ecc_plate.shape[1], self._ecc_plate.shape[0]), interpolation=cv2.INTER_NEAREST)
         self._prev: np.ndarray | None = None
+        self._prev2: np.ndarray | None = None
+        self._last_size = self.plate_size
 
     # -- the verb ------------------------------------------------------------
 
@@ -169,7 +171,8 @@ class Stabilizer:
         Args:
             frame: the decoded frame (BGR or grey).
             moving_mask_plate: optional ``(Hp, Wp)`` bool/uint8 mask, plate pixels, of
-                moving objects (the previous frame's detections); no point there is used.
+                moving objects (the previous frame's detections), or a downscaled copy
+                of it (same aspect); no point there is used.
 
         Returns:
             Registration with ``H_plate_from_frame``; ``ok=False`` with a reason when
@@ -179,12 +182,13 @@ class Stabilizer:
         if image.dtype != np.uint8 or image.ndim not in (2, 3):
             raise ValueError(f"frame {frame.index}: expected a uint8 (H, W) or (H, W, 3) image, got {image.dtype} {image.shape}")
         size = (image.shape[1], image.shape[0])
+        self._last_size = size
         sel = self._usable_points(moving_mask_plate)
         reasons = []
         if self.use_prior and self._prev is not None and self.refine is not None:
-            reg = self._refine(image, self._prev, sel)
+            reg = self._refine(image, self._predict(), sel)
             if reg.ok:
-                self._prev = reg.H_plate_from_frame
+                self._remember(reg.H_plate_from_frame)
                 return reg
             reasons.append(f"from the previous frame: {reg.reason}")
         H0, n0, rms0, why = self._coarse(image)
@@ -195,18 +199,31 @@ class Stabilizer:
             bad = _plausible(H0, size)
             if bad:
                 return Registration(H0, n0, rms0, False, "; ".join(reasons + [bad]))
-            self._prev = H0
+            self._remember(H0)
             return Registration(H0, n0, rms0, True)
         reg = self._refine(image, H0, sel)
         if reg.ok:
-            self._prev = reg.H_plate_from_frame
+            self._remember(reg.H_plate_from_frame)
             return reg
         reasons.append(f"refinement: {reg.reason}")
         return Registration(reg.H_plate_from_frame, reg.inliers, reg.residual_px, False, "; ".join(reasons))
 
     def reset(self) -> None:
-        """Forget the previous frame's homography (e.g. after a seek)."""
+        """Forget the previous frames' homographies (e.g. after a seek)."""
         self._prev = None
+        self._prev2 = None
+
+    def _remember(self, H: np.ndarray) -> None:
+        self._prev2 = self._prev
+        self._prev = H
+
+    def _predict(self) -> np.ndarray:
+        """Constant-velocity guess: the last frame-to-frame motion applied once more."""
+        if self._prev2 is None:
+            return self._prev
+        step = np.linalg.inv(self._prev2) @ self._prev  # frame t-1 -> frame t-2
+        H = self._prev @ step
+        return H / H[2, 2] if not _plausible(H, self._last_size) else self._prev
 
     # -- steps ---------------------------------------------------------------
 
@@ -220,11 +237,12 @@ class Stabilizer:
         if moving is None:
             return np.ones(n, bool)
         m = np.asarray(moving)
-        if m.shape != self.plate_gray.shape:
-            raise ValueError(f"moving_mask_plate: expected shape {self.plate_gray.shape}, got {m.shape}")
+        hp, wp = self.plate_gray.shape
+        if m.ndim != 2 or abs(m.shape[1] / m.shape[0] - wp / hp) > 0.02 * wp / hp or m.shape[0] > hp:
+            raise ValueError(f"moving_mask_plate: expected shape {self.plate_gray.shape} (or a downscaled copy), got {m.shape}")
         pts = self._templates.points
-        iu = np.clip(np.round(pts[:, 0]).astype(int), 0, m.shape[1] - 1)
-        iv = np.clip(np.round(pts[:, 1]).astype(int), 0, m.shape[0] - 1)
+        iu = np.clip(np.floor(pts[:, 0] * m.shape[1] / wp).astype(int), 0, m.shape[1] - 1)
+        iv = np.clip(np.floor(pts[:, 1] * m.shape[0] / hp).astype(int), 0, m.shape[0] - 1)
         return ~m[iv, iu].astype(bool)
 
     def _coarse(self, image: np.ndarray) -> tuple[np.ndarray | None, int, float, str]:
@@ -271,9 +289,9 @@ class Stabilizer:
                 H_ls, _ = cv2.findHomography(src[inl], dst[inl], 0)
                 H_fit = H_ls if H_ls is not None else H_fit
             H_fit = H_fit / H_fit[2, 2]
-            moved = np.abs(apply_homography(H_fit, self._frame_probe(size)) - apply_homography(H, self._frame_probe(size))).max()
+            reshaped = _shape_change_px(H, H_fit, self._frame_probe(size), self._templates.radius)
             H = H_fit
-            if moved < 0.5:  # the patches were sampled through a good enough warp already
+            if reshaped < 0.02:  # the patches were sampled through a good enough warp already
                 break
         n = int(inl.sum())
         res = apply_homography(H, src[inl]) - dst[inl]
@@ -309,6 +327,20 @@ class Stabilizer:
         if cc < 0.5:
             return Registration(H, n, q, False, f"ECC correlation {cc:.2f} below 0.5")
         return Registration(H, n, q, True)
+
+
+def _shape_change_px(H_a: np.ndarray, H_b: np.ndarray, probes: np.ndarray, radius: float) -> float:
+    """Largest change, over the probes, of a patch's shape (not position) between two homographies.
+
+    The local affine (Jacobian) of each at every probe is compared; the difference
+    times the patch radius is how far a patch corner would move relative to its centre.
+    """
+
+    def jacobians(H: np.ndarray) -> np.ndarray:
+        c = apply_homography(H, probes)
+        return np.stack([apply_homography(H, probes + [1.0, 0.0]) - c, apply_homography(H, probes + [0.0, 1.0]) - c], -1)
+
+    return float(np.abs(jacobians(H_b) - jacobians(H_a)).sum(axis=2).max()) * radius
 
 
 class _PatchTemplates:
@@ -395,7 +427,7 @@ class _PatchTemplates:
             b = np.stack([(gx[a] * e).sum(1), (gy[a] * e).sum(1)], -1)
             step = np.einsum("nij,nj->ni", ih[a], b).astype(np.float32)
             d[a] -= step
-            active[a] = np.abs(step).max(1) > 0.01
+            active[a] = np.abs(step).max(1) > 0.02
         good = (ncc >= min_ncc) & (np.abs(d).max(1) < self.radius) & np.isfinite(d).all(1)
         return apply_homography(Hinv, p[good] + d[good]), p[good]
 

@@ -73,40 +73,51 @@ def capture(tmp_path_factory):
     return _capture(tmp_path_factory.mktemp("front") / "cap")
 
 
-def test_stream_registers_and_detects_every_frame(capture):
-    spec_path, truth_H, truth_c = capture
-    stream = iter_detections(load_spec(spec_path), progress=False)
-    g = np.stack(np.meshgrid(np.linspace(40, W - 40, 8), np.linspace(30, H - 30, 6)), -1).reshape(-1, 2)
-    n = 0
-    for d in stream:
-        i = d.frame.index
-        assert d.registration.ok, d.registration.reason
-        err = np.sqrt(np.mean(np.sum((apply_homography(d.registration.H_plate_from_frame, g) - apply_homography(truth_H[i], g)) ** 2, 1)))
-        assert err < 0.15, (i, err)
-        assert d.plate_image.shape == (H, W, 3) and d.valid_mask.shape == (H, W)
-        assert len(d.blobs) == 2, i
-        dist = np.linalg.norm(np.sort(d.blobs.centroid_px[:, 0])[:, None] - np.sort(truth_c[i][:, 0])[:, None], axis=1)
-        assert dist.max() < 4
-        n += 1
-    assert n == N and stream.bad_frames == [] and stream.stopped_early_at_s is None
-
-
-def test_detect_to_dir_writes_tables_and_overlay(capture, tmp_path):
+@pytest.fixture(scope="module")
+def written(capture, tmp_path_factory):
     spec_path, _, _ = capture
-    out = tmp_path / "out"
-    summary = detect_to_dir(load_spec(spec_path), out, overlay=True, progress=False)
+    out = tmp_path_factory.mktemp("front-out") / "out"
+    return out, detect_to_dir(load_spec(spec_path), out, overlay=True, progress=False)
+
+
+def test_every_frame_registered_to_the_truth_and_both_cars_found(capture, written):
+    _, truth_H, truth_c = capture
+    out, summary = written
     assert summary["frames"] == N and summary["registered"] == N and summary["blobs"] == 2 * N
-    reg = pq.read_table(out / REGISTRATION_FILE)
-    assert reg.num_rows == N and reg.column("ok").to_pylist() == [True] * N
-    assert len(reg.column("H_plate_from_frame")[0].as_py()) == 9
-    det = pq.read_table(out / DETECTIONS_FILE)
-    assert det.num_rows == 2 * N
-    assert {"frame", "time_s", "blob", "box_xyxy_px", "area_m2", "length_m", "width_m", "touches_edge"} <= set(det.column_names)
-    lengths = det.column("length_m").to_numpy()
+    assert summary["stopped_early_at_s"] is None
+    reg = pq.read_table(out / REGISTRATION_FILE).to_pydict()
+    assert reg["frame"] == list(range(N)) and all(reg["ok"])
+    assert reg["time_s"] == pytest.approx([i / FPS for i in range(N)], abs=1e-6)
+    g = np.stack(np.meshgrid(np.linspace(40, W - 40, 8), np.linspace(30, H - 30, 6)), -1).reshape(-1, 2)
+    for i, h in zip(reg["frame"], reg["H_plate_from_frame"]):
+        e = apply_homography(np.reshape(h, (3, 3)), g) - apply_homography(truth_H[i], g)
+        assert np.sqrt(np.mean(np.sum(e**2, axis=1))) < 0.15, i
+    det = pq.read_table(out / DETECTIONS_FILE).to_pydict()
+    assert {"frame", "time_s", "blob", "box_xyxy_px", "area_m2", "length_m", "width_m", "touches_edge"} <= set(det)
+    for i in range(N):
+        cents = np.array([c for f, c in zip(det["frame"], det["centroid_px"]) if f == i])
+        assert cents.shape == (2, 2), i
+        dist = np.abs(np.sort(cents[:, 0]) - np.sort(truth_c[i][:, 0]))
+        assert dist.max() < 4, i
+    lengths = np.array(det["length_m"])
     assert abs(np.median(lengths) - 4.5) < 0.75 and lengths.min() > 3.5 and lengths.max() < 6.5
     with av.open(str(out / OVERLAY_FILE)) as c:
         assert sum(1 for _ in c.decode(video=0)) == N
     assert sorted(p.name for p in out.iterdir()) == sorted([REGISTRATION_FILE, DETECTIONS_FILE, OVERLAY_FILE])
+
+
+def test_stream_yields_plate_images_on_demand(capture):
+    spec_path, truth_H, _ = capture
+    stream = iter_detections(load_spec(spec_path), progress=False, end_s=0.25)
+    got = list(stream)
+    assert [d.frame.index for d in got] == [0, 1, 2] and stream.bad_frames == []
+    d = got[1]
+    assert d.plate_image.shape == (H, W, 3) and d.valid_mask.shape == (H, W)
+    # the plate image is the frame resampled by its registration
+    inner = (slice(20, H - 20), slice(20, W - 20))
+    plate = cv2.imread(str(spec_path.parent / "plate.png"))
+    road = ~np.any(cv2.absdiff(d.plate_image, plate) > 60, axis=2)[inner]
+    assert road.mean() > 0.9
 
 
 def test_plate_size_that_does_not_match_the_video(tmp_path):
@@ -165,10 +176,9 @@ def test_truncated_stream_stops_cleanly_when_asked(capture, tmp_path):
     spec = parse_spec(doc, tmp_path / "capture.json", check_files=False)
     with pytest.raises(CorruptVideoError, match=r"cut\.mp4.*last good frame"):
         list(iter_detections(spec, progress=False))
-    stream = iter_detections(spec, progress=False, on_corrupt="stop")
-    got = [d.frame.index for d in stream]
-    assert 0 < len(got) < N and stream.stopped_early_at_s is not None
     summary = detect_to_dir(spec, tmp_path / "out", progress=False, on_corrupt="stop")
-    assert summary["stopped_early_at_s"] == pytest.approx(stream.stopped_early_at_s)
+    reg = pq.read_table(tmp_path / "out" / REGISTRATION_FILE).to_pydict()
+    assert 0 < summary["frames"] == len(reg["frame"]) < N
+    assert summary["stopped_early_at_s"] == pytest.approx(reg["time_s"][-1], abs=0.15)
     meta = pq.read_metadata(tmp_path / "out" / REGISTRATION_FILE).metadata
-    assert float(meta[b"truebox.stopped_early_at_s"]) == pytest.approx(stream.stopped_early_at_s)
+    assert float(meta[b"truebox.stopped_early_at_s"]) == pytest.approx(summary["stopped_early_at_s"])
