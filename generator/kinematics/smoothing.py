@@ -425,6 +425,7 @@ class RtsSmoother:
         self.adapt = adapt
         self.scales = tuple(scales)
         self.last_scale = 1.0
+        self._prefit = None  # (key of the grid, pose pre-fit) reused across noise scales
 
     @staticmethod
     def _predict(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -457,7 +458,10 @@ class RtsSmoother:
         It is evaluated on a rough pre-fit of the pose (a 0.5 s local quadratic)
         rather than on the filter state, so it is computed once, vectorised.
         """
-        pre = SavgolSmoother(half_width_s=0.25, polyorder=2, causal=self.causal).fit(t, z)
+        key = (t.size, float(t[0]), float(t[-1]))
+        if self._prefit is None or self._prefit[0] != key:
+            self._prefit = (key, SavgolSmoother(half_width_s=0.25, polyorder=2, causal=self.causal).fit(t, z))
+        pre = self._prefit[1]
         psi = pre[0, :, 2]
         c, sn = np.cos(psi), np.sin(psi)
         u = np.abs(pre[1, :, 0] * c + pre[1, :, 1] * sn)
@@ -545,14 +549,17 @@ class RtsSmoother:
         n = xf.shape[0]
         xs = xf.copy()
         var_psi = np.empty(n) if with_cov else None
+        if n < 2:
+            return xs, (Pf[:, _PSI, _PSI].copy() if with_cov else None)
+        # All gains at once: G_k = Pf_k F_{k+1}^T Pp_{k+1}^-1, i.e. G_k^T = Pp^-1 F Pf_k (both symmetric).
+        G = np.linalg.solve(Pp[1:], Fs[1:] @ Pf[:-1]).transpose(0, 2, 1)
         Ps = Pf[-1]
         if with_cov:
             var_psi[-1] = Ps[_PSI, _PSI]
         for k in range(n - 2, -1, -1):
-            G = Pf[k] @ Fs[k + 1].T @ np.linalg.inv(Pp[k + 1])
-            xs[k] = xf[k] + G @ (xs[k + 1] - xp[k + 1])
+            xs[k] = xf[k] + G[k] @ (xs[k + 1] - xp[k + 1])
             if with_cov:
-                Ps = Pf[k] + G @ (Ps - Pp[k + 1]) @ G.T
+                Ps = Pf[k] + G[k] @ (Ps - Pp[k + 1]) @ G[k].T
                 var_psi[k] = Ps[_PSI, _PSI]
         return xs, var_psi
 
