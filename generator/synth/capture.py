@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from truebox.generator.geometry import apply_homography, box_corners
+from truebox.generator.geometry import apply_homography
 from truebox.generator.synth.camera import RoadsideCamera, look_at
 from truebox.generator.synth.gps import GpsNoise, simulate_gps, write_gps_csv
 from truebox.generator.synth.hover import HoverMotion, hover_homographies

@@ -17,9 +17,9 @@ import numpy as np
 
 from truebox.generator.geometry import apply_homography, box_corners
 from truebox.generator.synth.camera import RoadsideCamera
-from truebox.generator.synth.textures import PlateLayers, VehicleLook, edge_alpha, rounded_box_distance, sensor_noise, smooth_noise
+from truebox.generator.synth.textures import PlateLayers, VehicleLook, edge_alpha, rounded_box_distance, smooth_noise
 
-__all__ = ["Pose", "WorldCanvas", "CloudShadow", "DroneRenderer", "RoadsideRenderer", "merge_rects"]
+__all__ = ["Pose", "WorldCanvas", "CloudShadow", "DroneRenderer", "RoadsideRenderer", "merge_rects", "finish_frame"]
 
 
 @dataclass(frozen=True)
@@ -311,17 +311,23 @@ class DroneRenderer:
 
 
 def finish_frame(image: np.ndarray, factor: np.ndarray | None, rng: np.random.Generator, noise_sigma: float) -> np.ndarray:
-    """Brightness factor ``(h, w)`` (cloud shadow) and sensor noise on a uint8 ``(h, w, 3)`` image.
+    """Brightness factor ``(h, w)`` (light) and sensor noise on a uint8 ``(h, w, 3)`` image.
 
-    Saturating OpenCV passes in 8/16-bit: about three times faster than float numpy at 4K.
+    Saturating 8-bit OpenCV passes only: the noise is split into its positive
+    and negative parts (one of them is zero per sample), so ``clip(x + n)`` is
+    ``(x + n+) - n-`` with saturation, several times faster than numpy at 4K.
     """
+    from scipy.special import ndtri
+
     out = image
     if factor is not None:
         f8 = np.clip(factor * 255.0 + 0.5, 0, 255).astype(np.uint8)
         out = cv2.multiply(out, cv2.merge([f8, f8, f8]), scale=1.0 / 255.0)
-    noise = sensor_noise(rng, out.shape, noise_sigma, integer=True).astype(np.int16)
-    out16 = cv2.add(out.astype(np.int16), noise)
-    return np.clip(out16, 0, 255).astype(np.uint8)
+    lut = np.clip(np.rint(noise_sigma * ndtri((np.arange(256) + 0.5) / 256.0)), -127, 127)
+    raw = np.frombuffer(rng.bytes(out.size), np.uint8).reshape(out.shape)
+    pos = cv2.LUT(raw, np.maximum(lut, 0).astype(np.uint8))
+    neg = cv2.LUT(raw, np.maximum(-lut, 0).astype(np.uint8))
+    return cv2.subtract(cv2.add(out, pos), neg)
 
 
 class _Offset:

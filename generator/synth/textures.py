@@ -22,6 +22,7 @@ __all__ = [
     "VehicleLook",
     "make_vehicle_look",
     "edge_alpha",
+    "rounded_box_distance",
 ]
 
 
@@ -355,20 +356,3 @@ def make_vehicle_look(rng: np.random.Generator, cls: str, length_m: float, width
     img += rng.standard_normal((h_px, w_px, 1)).astype(np.float32) * 2.0
     sprite = np.clip(img + 0.5, 0, 255).astype(np.uint8)
     return VehicleLook(sprite=sprite, m_per_px=mpp, body_bgr=body.astype(np.float32), window_bgr=glass.astype(np.float32), corner_radius_m=float(radius))
-
-
-def sensor_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float, integer: bool = False) -> np.ndarray:
-    """Zero-mean Gaussian noise of std ``sigma``, float32 quantised to 256 levels (int8 when ``integer``).
-
-    Random bytes through the normal inverse CDF: statistically a Gaussian for an
-    8-bit sensor and about six times faster than ``standard_normal`` on a 4K frame.
-    """
-    from scipy.special import ndtri
-
-    lut = (sigma * ndtri((np.arange(256) + 0.5) / 256.0)).astype(np.float32)
-    if integer:
-        lut = np.clip(np.rint(lut), -127, 127).astype(np.int8)
-    raw = np.frombuffer(rng.bytes(int(np.prod(shape))), np.uint8).reshape(shape)
-    if raw.ndim == 3 and raw.shape[2] <= 4:
-        return cv2.LUT(raw, lut)
-    return lut[raw]
