@@ -23,7 +23,8 @@ stands still: they are NaN where that point's speed is below
 
 Positions of reference points come from the measured pose (the table's
 ``x_m, y_m, yaw_rad``), so they stay consistent with the boxes; the motion
-columns come from the smoothed pose.
+columns come from the smoothed pose, and the body axes used for ``v_lon``,
+``v_lat``, ``a_lon``, ``a_lat`` and the slip are those of the smoothed yaw.
 """
 
 from __future__ import annotations
