@@ -40,3 +40,9 @@ def synth_random_small(tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("synth_random_small")
     return render_capture("random", out, seed=3, n_vehicles=5, **SMALL)
+
+
+@pytest.fixture(scope="session")
+def realdata_path() -> Path:
+    """Fixture form of :func:`realdata_dir` (skips the test when the real data is missing)."""
+    return realdata_dir()

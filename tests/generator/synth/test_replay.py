@@ -2,7 +2,6 @@ import csv
 
 import pytest
 
-from conftest import realdata_dir
 from truebox.generator.geometry import wrap_angle
 from truebox.generator.spec import load_spec
 from truebox.generator.synth import load_truth, render_capture
@@ -10,8 +9,8 @@ from truebox.generator.synth.replay import CLIP_FPS
 from truebox.schemas import tracks as T
 
 
-def test_replay_follows_the_real_tracks(tmp_path):
-    root = realdata_dir()
+def test_replay_follows_the_real_tracks(tmp_path, realdata_path):
+    root = realdata_path
     path = render_capture("replay:intersection_04", tmp_path, seed=1, seconds=1.0, size=(420, 336), roadside=False, gps=True, preset="ultrafast", threads=1)
     spec = load_spec(path)
     ratio = float((root / "ratios" / "intersection_04_ratio_pixel2meter.txt").read_text().split()[0])
@@ -31,7 +30,6 @@ def test_replay_follows_the_real_tracks(tmp_path):
     assert set(tb[T.CLASS]) <= {"car", "van", "bus"}
 
 
-def test_replay_names_a_missing_clip(tmp_path):
-    realdata_dir()
+def test_replay_names_a_missing_clip(tmp_path, realdata_path):
     with pytest.raises(FileNotFoundError, match="clips available"):
         render_capture("replay:nowhere_99", tmp_path, seconds=0.5, roadside=False, gps=False)
