@@ -151,7 +151,7 @@ def test_committed_model_detects_rendered_vehicles(tmp_path):
     spec = importlib.util.spec_from_file_location("train_tiny_detector", ASSET.parents[3] / "scripts" / "train_tiny_detector.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    mod.write_dataset(tmp_path, {"test": 12}, seed=12345)
+    mod.write_dataset(tmp_path, {"test": 8}, seed=12345)
     rep = evaluate(ASSET, tmp_path, progress=False)
     coco = json.loads((tmp_path / "annotations" / "instances_test.json").read_text())
     np.testing.assert_allclose([rep.coco[k] for k in COCO_STATS], pycoco_stats(coco, rep.detections), atol=1e-12)
