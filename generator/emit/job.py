@@ -75,6 +75,8 @@ SOURCES = ("extract", "truth")
 BACKENDS = ("local", "ray")
 CACHE_DIR = ".cache"
 PART_DONE = "done.json"
+PART_COCO = "coco.json"  # the capture's COCO images and annotations, ids local to the part
+PART_IMAGES = "images"  # the capture's JPEG files, linked (or copied) into images/{split}/
 TRACKS_ROW_GROUP_ROWS = 10_000
 TRACKS_SHARD_ROWS = 1_000_000
 
@@ -409,6 +411,10 @@ def load_part(part_dir: Path, key: str) -> PartInfo | None:
         p = part_dir / name
         if not p.is_file() or sha256_file(p) != digest:
             return None
+    for fr, size in zip(info.frame, info.jpeg_bytes):
+        p = part_dir / PART_IMAGES / image_name(info.capture_id, fr)
+        if not p.is_file() or p.stat().st_size != size:
+            return None
     return info
 
 
@@ -431,6 +437,9 @@ def build_part(task: PartTask) -> PartInfo:
     objects = 0
     batch: list[LabelledFrame] = []
     jpegs: list[bytes] = []
+    coco = CocoWriter(cap.capture_id)  # this capture's annotations, ids local; renumbered in assembly
+    images = part_dir / PART_IMAGES
+    images.mkdir()
 
     def flush(writer: S.ShardWriter) -> None:
         nonlocal objects
@@ -443,6 +452,9 @@ def build_part(task: PartTask) -> PartInfo:
             labels=[f.labels for f in batch],
         )  # fmt: skip
         writer.write(table)
+        coco.add(table)
+        for f, data in zip(batch, jpegs):
+            write_bytes_atomic(images / image_name(cap.capture_id, f.index), data, fsync=False)
         objects += sum(len(np.asarray(f.labels.track_id)) for f in batch)
         batch.clear()
         jpegs.clear()
@@ -466,16 +478,33 @@ def build_part(task: PartTask) -> PartInfo:
     with S.ShardWriter(part_dir / "tracks.parquet", tracks.schema, row_group_rows=TRACKS_ROW_GROUP_ROWS) as writer:
         writer.write(tracks)
     t_min = pc.min(tracks.column(F.TIME_S)).as_py() if tracks.num_rows else None
+    write_json_atomic(part_dir / PART_COCO, coco.to_dict(), compact=True)
     info = PartInfo(
         capture_id=cap.capture_id, part_key=task.part_key, frame=frame, drone_time_s=drone_t, jpeg_bytes=sizes,
         tracks_rows=tracks.num_rows, tracks_time_s_min=t_min, reference_points=list(cap.reference_points),
-        files={n: sha256_file(part_dir / n) for n in ("frames.parquet", "tracks.parquet")}, objects=objects,
+        files={n: sha256_file(part_dir / n) for n in ("frames.parquet", "tracks.parquet", PART_COCO)}, objects=objects,
     )  # fmt: skip
     write_json_atomic(part_dir / PART_DONE, asdict(info))
     return info
 
 
-def _pool_init() -> None:
+def _worker_sys_path(tasks: Sequence[PartTask]) -> list[str]:
+    """This process's sys.path, plus the folder the labeller's top package was imported from."""
+    path = list(sys.path)
+    top = tasks[0].options.labeller.partition(":")[0].split(".")[0] if tasks else ""
+    mod = sys.modules.get(top)
+    if mod is not None and getattr(mod, "__file__", None):
+        f = Path(mod.__file__)
+        root = str(f.parent.parent if f.name == "__init__.py" else f.parent)
+        if root not in path:
+            path.append(root)
+    return path
+
+
+def _pool_init(parent_sys_path: list[str]) -> None:
+    # the forkserver does not apply the parent's sys.path (Python < 3.12): labeller
+    # modules found through it must stay importable in the workers
+    sys.path[:] = parent_sys_path
     # one process per capture: keep OpenCV from spawning a thread per core in each
     import cv2
 
@@ -509,7 +538,7 @@ def run_parts_local(tasks: Sequence[PartTask], workers: int, progress: bool) -> 
             # pyarrow imports pandas on its first array when it is installed: do it once, here
             extra = ["pandas"] if importlib.util.find_spec("pandas") is not None else []
             ctx.set_forkserver_preload(["truebox.generator.emit.job", "cv2", *extra, labeller_module])
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_init) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_init, initargs=(_worker_sys_path(tasks),)) as pool:
             futures = {pool.submit(build_part, t): i for i, t in enumerate(tasks)}
             for fut in as_completed(futures):
                 i = futures[fut]
@@ -601,6 +630,20 @@ def _dataset_card(manifest_splits: dict, frames_plans: list[ShardPlan], tracks_p
     for s, c in manifest_splits.items():
         lines.append(f"| {s} | {c['frames']} | {c['objects']} | {c['tracks_rows']} |")
     return ("\n".join(lines) + "\n").encode()
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    """Put ``src``'s bytes at ``dst`` atomically: a hard link where the filesystem allows, else a copy."""
+    import os
+
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.tmp-{os.getpid()}")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
 
 
 def _manifest_ok(out: Path, rec: FileRecord) -> bool:
@@ -724,17 +767,13 @@ def assemble(
                 splits = routing.split[p][start : start + n]
                 names = [image_name(info.capture_id, fr) for fr in info.frame[start : start + n]]
                 sizes = info.jpeg_bytes[start : start + n]
-                need_img = [
-                    t >= 0 and not ((out / "images" / splits[j] / names[j]).is_file()
-                                    and (out / "images" / splits[j] / names[j]).stat().st_size == sizes[j])
-                    for j, t in enumerate(targets.tolist())
-                ]  # fmt: skip
+                for j in np.flatnonzero(targets >= 0).tolist():
+                    dst = out / "images" / splits[j] / names[j]
+                    if not (dst.is_file() and dst.stat().st_size == sizes[j]):
+                        _link_or_copy(d / PART_IMAGES / names[j], dst)
                 need_rows = any(t >= 0 and t not in reused for t in targets.tolist())
-                if need_rows or any(need_img):
+                if need_rows:
                     table = pf.read_row_group(g)
-                    img = table.column(F.IMAGE).combine_chunks().field(F.IMAGE_BYTES)
-                    for j in np.flatnonzero(need_img).tolist():
-                        write_bytes_atomic(out / "images" / splits[j] / names[j], img[j].as_py(), fsync=False)
                     for t in dict.fromkeys(targets.tolist()):
                         if t < 0 or t in reused:
                             continue
@@ -778,19 +817,28 @@ def assemble(
                 commit(_record(out, p.path, "tracks", s, p.rows))
             off += p.rows
 
-    # -- COCO files, from the shards (image bytes not read) -----------------------------------
+    # -- COCO files: the parts' annotations, renumbered in dataset order -------------------------
     split_counts: dict[str, dict] = {}
-    non_image = [c for c in schema.names if c != F.IMAGE]
+    part_coco = [json.loads((d / PART_COCO).read_text(encoding="utf-8")) for d in part_dirs]
+    by_image = []
+    for pc_ in part_coco:
+        groups: dict[int, list[dict]] = {}
+        for ann in pc_["annotations"]:
+            groups.setdefault(ann["image_id"], []).append(ann)
+        by_image.append(groups)
     for s in rule.splits:
         plans = [p for p in frames_plans if p.split == s]
         if not plans:
             continue
         coco = CocoWriter(s)
-        for p in plans:
-            t = pq.read_table(out / p.path, columns=non_image)
-            names = [image_name(c, fr) for c, fr in zip(t.column(F.CAPTURE_ID).to_pylist(), t.column(F.FRAME).to_pylist())]
-            t = t.append_column(F.IMAGE, pa.StructArray.from_arrays([pa.nulls(t.num_rows, pa.binary()), pa.array(names, pa.string())], fields=list(F.image_type())))
-            coco.add(t)
+        for p, (info, sp) in enumerate(zip(infos, routing.split)):
+            for r in np.flatnonzero(sp == s).tolist():
+                img = dict(part_coco[p]["images"][r], id=len(coco.images) + 1)
+                coco.images.append(img)
+                for ann in by_image[p].get(r + 1, []):
+                    coco.annotations.append(dict(ann, id=len(coco.annotations) + 1, image_id=img["id"]))
+            if np.any(sp == s):
+                coco.cameras.update(part_coco[p][C.EXTENSION_KEY]["cameras"])
         rel = C.annotations_path(s)
         if rel not in previous:
             coco.write(out / rel)
