@@ -188,10 +188,17 @@ def estimate_clock_offset(
         centre = 0.5 * (td[0] + td[-1]) - 0.5 * (tg[0] + tg[-1])
         lo, hi = max(lo, centre - max_offset_s), min(hi, centre + max_offset_s)
     coarse = 0.25 * step_g
-    lags = np.arange(lo, hi + coarse, coarse)
+    # A long log against a short capture: search a sparser grid first (a
+    # vehicle's speed changes over seconds), then a quarter GPS step around it.
+    sparse = max(coarse, (hi - lo) / 2000.0)
+    lags = np.arange(lo, hi + sparse, sparse)
     scores = _correlation_at(lags, td, vd, tg, vg, min_overlap)
     if not np.isfinite(scores).any():
         raise ValueError("clock offset: no lag gives enough overlap with a varying speed")
+    if sparse > coarse:
+        centre = lags[int(np.argmax(scores))]
+        lags = np.arange(centre - 2 * sparse, centre + 2 * sparse + coarse, coarse)
+        scores = _correlation_at(lags, td, vd, tg, vg, min_overlap)
     best = lags[int(np.argmax(scores))]
     fine = np.linspace(best - coarse, best + coarse, 41)
     fs = _correlation_at(fine, td, vd, tg, vg, min_overlap)

@@ -100,3 +100,16 @@ def test_low_pass_keeps_a_line_and_removes_white_noise() -> None:
     np.testing.assert_allclose(out, line, atol=1e-9)  # ends included
     noisy = low_pass(t, line + rng.normal(0, 0.5, line.shape), 8.0)
     assert np.std(noisy - line) < 0.12
+
+
+def test_clock_offset_in_a_long_log() -> None:
+    """A 20 min log on an epoch clock against a 40 s capture starting at 0."""
+    tg = 1.7e9 + np.arange(0, 1200, 0.1)
+    rng = np.random.default_rng(3)
+    # A speed history with structure on the scale of seconds.
+    knots = rng.uniform(0, 12, 241)
+    speed = lambda t: np.interp(t, np.arange(241) * 5.0, knots)  # noqa: E731
+    true = -(1.7e9 + 613.37)  # the capture starts 613.37 s into the log
+    td = np.arange(0, 40, 1 / 30)
+    off, score = estimate_clock_offset(td, speed(td - true - 1.7e9), tg, speed(tg - 1.7e9))
+    assert off == pytest.approx(true, abs=0.02) and score > 0.99
