@@ -195,7 +195,8 @@ class Report:
             im = images[img_id]
             rgb = data.load_image(im)
             h, w = rgb.shape[:2]
-            fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
+            zoom = max(1.0, 640.0 / w)  # small frames are drawn larger so labels stay legible
+            fig = plt.figure(figsize=(w * zoom / 100, h * zoom / 100), dpi=100)
             ax = fig.add_axes([0, 0, 1, 1])
             ax.imshow(rgb)
             ax.set_axis_off()
