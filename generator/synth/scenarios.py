@@ -323,7 +323,12 @@ def _build_random(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
     w, h = cfg.size
     H = plate_from_ground(cfg.size, cfg.gsd_m, (rng.uniform(0.45, 0.55) * w, rng.uniform(0.45, 0.55) * h),
                           rotation_deg=rng.uniform(-4, 4), perspective=rng.uniform(0.0, 0.015))  # fmt: skip
-    layout = RoadLayout(lanes=2, lane_m=3.5, shoulder_m=1.5, sidewalk_m=3.0, corner_radius_m=6.0, stop_line_m=14.5)
+    layout = RoadLayout(
+        lanes=2, lane_m=float(rng.uniform(3.2, 3.7)), shoulder_m=float(rng.uniform(1.0, 2.5)), sidewalk_m=float(rng.uniform(2.0, 4.0)),
+        corner_radius_m=float(rng.uniform(5.0, 9.0)), stop_line_m=float(rng.uniform(14.0, 16.0)),
+        asphalt_grey=float(rng.uniform(70.0, 110.0)),
+        grass_bgr=tuple(float(x) for x in rng.uniform([35, 70, 60], [70, 120, 110])),
+    )  # fmt: skip
     half_x, half_y = 0.5 * w * cfg.gsd_m, 0.5 * h * cfg.gsd_m
 
     def extent(arm: str) -> float:  # distance from the centre to the plate edge along an arm
@@ -392,10 +397,12 @@ def _build_random(cfg: ScenarioConfig, rng: np.random.Generator) -> Scene:
             make(cls, arm, lane_idx, turn, d, lambda s_stop, v=v, hold=hold: (v, _stop_events(v, 0.0, max(s_stop, v * 1.5), 2.5, hold, v * 0.8, 2.5)))
         else:
             make(cls, arm, lane_idx, turn, d, cruise(v))
-    trees = tuple(
-        TreeSpec(float(sx * rng.uniform(layout.half_road_m + 3, 30)), float(sy * rng.uniform(layout.half_road_m + 3, 20)), float(rng.uniform(3.0, 5.0)))
-        for sx, sy in [(1, 1), (-1, 1), (-1, -1), (1, -1)]
-    )
+    trees = []
+    for _ in range(int(rng.integers(3, 7))):  # canopies beside the road, some overhanging it
+        sx, sy = rng.choice([-1.0, 1.0], 2)
+        trees.append(TreeSpec(float(sx * rng.uniform(layout.half_road_m + 1.5, 0.9 * half_x)),
+                              float(sy * rng.uniform(layout.half_road_m + 1.5, 0.9 * half_y)), float(rng.uniform(3.0, 5.5))))  # fmt: skip
+    trees = tuple(trees)
     parked = ()
     cam_d = min(28.0, half_x * 0.9)
     return Scene(

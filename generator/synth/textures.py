@@ -61,6 +61,7 @@ class RoadLayout:
         sidewalk_m: sidewalk width beyond the kerb.
         corner_radius_m: kerb radius at the four corners.
         stop_line_m: distance of the stop lines from the centre.
+        asphalt_grey: mean grey level of the asphalt; grass_bgr: mean colour of the verges.
     """
 
     lanes: int = 1
@@ -69,6 +70,8 @@ class RoadLayout:
     sidewalk_m: float = 3.0
     corner_radius_m: float = 6.0
     stop_line_m: float = 12.0
+    asphalt_grey: float = 86.0
+    grass_bgr: tuple[float, float, float] = (48.0, 96.0, 78.0)
 
     @property
     def half_road_m(self) -> float:
@@ -157,9 +160,10 @@ def paint_plate(
     grass = np.empty((h, w, 3), np.float32)
     gn = smooth_noise(rng, shape, cell * 3)
     fine = rng.standard_normal(shape).astype(np.float32)
-    grass[..., 0] = 48 + 10 * gn + 6 * fine
-    grass[..., 1] = 96 + 18 * gn + 8 * fine
-    grass[..., 2] = 78 + 12 * gn + 6 * fine
+    gb, gg, gr = layout.grass_bgr
+    grass[..., 0] = gb + 10 * gn + 6 * fine
+    grass[..., 1] = gg + 18 * gn + 8 * fine
+    grass[..., 2] = gr + 12 * gn + 6 * fine
     walk = np.empty_like(grass)
     wn = smooth_noise(rng, shape, cell)
     joints = np.minimum(np.abs(np.mod(X, 1.5) - 0.75), np.abs(np.mod(Y, 1.5) - 0.75))
@@ -169,7 +173,7 @@ def paint_plate(
     asphalt = np.empty_like(grass)
     an = smooth_noise(rng, shape, cell * 2)
     speck = rng.standard_normal(shape).astype(np.float32)
-    base_asp = 86 + 9 * an + 7 * speck
+    base_asp = layout.asphalt_grey + 9 * an + 7 * speck
     asphalt[...] = base_asp[..., None] + np.array([2.0, 0.0, -2.0], np.float32)
 
     img = grass
