@@ -571,9 +571,11 @@ class RtsSmoother:
         its smoothed variance over the measurement variance. Scored causally
         (forward filter) the likelihood would prefer a filter that reacts
         fast; the smoothed yaw is what the yaw rate comes from. Scored on a
-        grid of about 20 Hz to keep it cheap.
+        grid of about 10 Hz: cheaper, and box errors that are correlated from
+        frame to frame (which leave-one-out would mistake for motion) are
+        much less so 0.1 s apart.
         """
-        step = max(1, int(round(0.05 / float(np.median(np.diff(t))))))
+        step = max(1, int(round(0.1 / float(np.median(np.diff(t))))))
         td, zd, Rd = t[::step], z[::step], R[::step]
         keep = Rd[:, 2, 2] <= Rd[:, 2, 2].min() * 1.0001  # outliers do not score
         best, best_score = 1.0, np.inf
