@@ -83,6 +83,10 @@ class ScenarioConfig:
         """Same ground extent at another resolution: give a size, a gsd, or both."""
         if size is None and gsd_m is None:
             return self
+        if gsd_m is not None and not gsd_m > 0:
+            raise ValueError(f"gsd: expected a positive number of metres per pixel, got {gsd_m}")
+        if size is not None and (len(size) != 2 or any(int(x) != x or x <= 0 for x in size)):
+            raise ValueError(f"size: expected (width, height) in whole pixels, got {size!r}")
         extent = (self.size[0] * self.gsd_m, self.size[1] * self.gsd_m)
         if size is not None and gsd_m is None:
             gsd_m = extent[0] / size[0]

@@ -273,3 +273,18 @@ def test_frames_show_the_truth_where_it_says(synth_capture_small):
         cv2.fillConvexPoly(inside, np.round(centre + (quad - centre) * 0.8).astype(np.int32), 1)
         diff = np.abs(warped - plate).sum(axis=2)
         assert (diff[inside > 0] > 30).mean() > 0.85
+
+
+def test_size_and_gsd_keep_the_ground_extent(tmp_path):
+    path = render_capture("mcity", tmp_path, seed=0, gsd=0.44, **{k: v for k, v in TINY.items() if k != "size"})
+    spec = load_spec(path)
+    gm = spec.ground.ground_map()
+    assert float(gm.metres_per_pixel(np.array([[120.0, 67.0]]))[0]) == pytest.approx(0.44, rel=0.03)
+    with pytest.raises(ValueError, match="gsd"):
+        render_capture("mcity", tmp_path, gsd=-1.0)
+
+
+def test_empty_random_scene_is_still_a_capture(tmp_path):
+    path = render_capture("random", tmp_path, seed=1, n_vehicles=0, **TINY)
+    assert load_truth(path).num_rows == 0
+    assert load_spec(path).name == "synth-random"
