@@ -30,7 +30,7 @@ import numpy as np
 
 from truebox.generator.extract.types import Blobs, OrientedBoxes
 
-__all__ = ["OrientedBoxFitter", "BodyGeometry", "body_from_coverage", "coarse_boxes", "to_gray"]
+__all__ = ["OrientedBoxFitter", "BodyGeometry", "body_from_coverage", "coarse_boxes", "merge_fragments", "to_gray"]
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -218,6 +218,11 @@ class OrientedBoxFitter:
             shadow ratio (and a shadow candidate on most frames) is shadow, not body.
         min_shadow_pixels, shadow_peak_share: the shadow ratio is estimated once this many
             candidates were seen and this share of them lie within 0.05 of the peak.
+        min_length_px, min_width_px: a blob smaller than this never becomes a template
+            (a piece of a vehicle the detector split, a pedestrian).
+        max_length_px, max_width_px: the largest vehicle; touching blobs whose union still
+            fits it, and fills its rectangle, are one vehicle the detector cut in pieces
+            (0: never merge). ``blob_index`` then refers to the merged blobs.
         stable_area: relative blob-area change between two frames below which a
             new track is taken as fully in view and its template is cut.
     """
@@ -247,6 +252,10 @@ class OrientedBoxFitter:
         shadow_band: float = 0.1,
         min_shadow_pixels: int = 2000,
         shadow_peak_share: float = 0.35,
+        min_length_px: float = 0.0,
+        min_width_px: float = 0.0,
+        max_length_px: float = 0.0,
+        max_width_px: float = 0.0,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -270,6 +279,10 @@ class OrientedBoxFitter:
         self.shadow_band = float(shadow_band)
         self.min_shadow_pixels = int(min_shadow_pixels)
         self.shadow_peak_share = float(shadow_peak_share)
+        self.min_length_px = float(min_length_px)
+        self.min_width_px = float(min_width_px)
+        self.max_length_px = float(max_length_px)
+        self.max_width_px = float(max_width_px)
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
         self._last_area: dict[int, float] = {}
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
@@ -313,6 +326,8 @@ class OrientedBoxFitter:
         H, W = gray.shape
         if valid_mask is not None and valid_mask.shape != (H, W):
             raise ValueError(f"valid_mask: expected shape {(H, W)}, got {valid_mask.shape}")
+        if self.max_length_px > 0 and len(blobs) > 1:
+            blobs = merge_fragments(blobs, self.max_length_px, self.max_width_px)
         bg = to_gray(background) if background is not None else None
         # colour frame and plate for the shadow test (this call only)
         both_colour = background is not None and np.ndim(image) == 3 and np.ndim(background) == 3
@@ -340,7 +355,8 @@ class OrientedBoxFitter:
                 last = self._last_area.get(tid)
                 self._last_area[tid] = area
                 stable = last is not None and abs(area - last) <= self.stable_area * max(area, last)
-                if stable and not coarse.truncated[bi] and not _blob_shared(blobs, bi, priors, k):
+                big_enough = coarse.length_px[bi] >= self.min_length_px and coarse.width_px[bi] >= self.min_width_px
+                if stable and big_enough and not coarse.truncated[bi] and not _blob_shared(blobs, bi, priors, k):
                     tpl = self._start_template(tid, gray, bg, blobs, bi, coarse.center_px[bi], f,
                                                coarse.length_px[bi], coarse.width_px[bi])  # fmt: skip
                 if tpl is None:
@@ -361,6 +377,8 @@ class OrientedBoxFitter:
                 # a mostly hidden vehicle may slide along what is left of it: trust only what the motion allows
                 lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
                 continue
+            if any(_same_place(c, tpl.coarse.width_px, r) for r in out):
+                continue  # an older track already holds this vehicle: the newer one is a duplicate
             bi = label(c)
             if bi >= 0:
                 claimed[bi] = True
@@ -764,6 +782,58 @@ def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float]
     k = (5, 5)
     flat = cv2.blur(edges_i, k) <= cv2.blur(edges_b, k) * np.maximum(lum, 0.3) * 1.5 + 6.0
     return dim & neutral & flat, lum
+
+
+def merge_fragments(blobs: Blobs, max_length_px: float, max_width_px: float, gap_px: int = 2, min_fill: float = 0.65) -> Blobs:
+    """Join blobs that touch (within ``gap_px``) when their union is one vehicle-sized, well-filled rectangle.
+
+    A detector cuts a vehicle whose roof matches the road into pieces; two vehicles
+    side by side or nose to tail make a union too wide, or a rectangle they fill
+    poorly. Area, size and edge fields of merged blobs are recomputed in pixels
+    where the ground scale is not known here (``area_m2`` etc. keep the sum / max).
+    """
+    boxes = [b.astype(int) for b in blobs.boxes_xyxy]
+    masks = list(blobs.masks)
+    edge = list(np.asarray(blobs.touches_edge, dtype=bool))
+    area = list(np.asarray(blobs.area_m2, dtype=np.float64))
+    merged_any = True
+    while merged_any:
+        merged_any = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                a, b = boxes[i], boxes[j]
+                if a[0] > b[2] + gap_px or b[0] > a[2] + gap_px or a[1] > b[3] + gap_px or b[1] > a[3] + gap_px:
+                    continue
+                u0, v0 = min(a[0], b[0]), min(a[1], b[1])
+                u1, v1 = max(a[2], b[2]), max(a[3], b[3])
+                m = np.zeros((v1 - v0, u1 - u0), bool)
+                m[a[1] - v0 : a[3] - v0, a[0] - u0 : a[2] - u0] |= masks[i]
+                m[b[1] - v0 : b[3] - v0, b[0] - u0 : b[2] - u0] |= masks[j]
+                closed = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((2 * gap_px + 1,) * 2, np.uint8)).astype(bool)
+                _, _, L, W = _mask_rectangle(closed, np.zeros(2))
+                if L > max_length_px or W > max_width_px or closed.sum() < min_fill * L * W:
+                    continue
+                boxes[i] = np.array([u0, v0, u1, v1])
+                masks[i] = closed
+                edge[i] = edge[i] or edge[j]
+                area[i] = area[i] + area[j]
+                del boxes[j], masks[j], edge[j], area[j]
+                merged_any = True
+                break
+            if merged_any:
+                break
+    if len(boxes) == len(blobs):
+        return blobs
+    n = len(boxes)
+    cents = np.array([[np.nonzero(m)[1].mean() + b[0], np.nonzero(m)[0].mean() + b[1]] for b, m in zip(boxes, masks)]).reshape(n, 2)
+    z = np.full(n, np.nan)
+    return Blobs(blobs.frame, blobs.time_s, np.array(boxes, dtype=np.float64).reshape(n, 4), tuple(masks),
+                 np.array(area), z, z.copy(), np.array(edge, bool), cents)  # fmt: skip
+
+
+def _same_place(c: np.ndarray, width_px: float, row: tuple) -> bool:
+    """Whether box ``row`` (centre, forward, length, width, ...) sits where a box of centre ``c`` would."""
+    return bool(np.linalg.norm(np.asarray(row[0]) - c) < 0.5 * min(width_px, row[3]))
 
 
 def _nearest_blob(coarse: OrientedBoxes, c0: np.ndarray, gate: float, taken: np.ndarray) -> int:

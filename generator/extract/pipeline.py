@@ -421,6 +421,20 @@ def _registration_summary(regs: list) -> dict:
     return summary
 
 
+def _size_gate(spec, ground_map: GroundMap, plate_size: tuple[int, int], slack: float = 0.8) -> dict:
+    """The smallest and largest vehicle the spec's classes allow, plate pixels at the plate centre (with some slack)."""
+    classes = spec.vehicles.classes.values()
+    if not classes:
+        return {}
+    m_per_px = float(ground_map.metres_per_pixel(np.array([[plate_size[0] / 2, plate_size[1] / 2]]))[0])
+    return {
+        "min_length_px": slack * min(c.min_length_m for c in classes) / m_per_px,
+        "min_width_px": slack * min(c.min_width_m for c in classes) / m_per_px,
+        "max_length_px": max(c.max_length_m for c in classes) / m_per_px / slack,
+        "max_width_px": max(c.max_width_m for c in classes) / m_per_px / slack,
+    }
+
+
 def run_extract(spec, out_dir, *, overlay: bool = False, progress: bool = True) -> Path:
     """Extract the tracks of a capture: writes ``out_dir/tracks.parquet`` and ``out_dir/extract.json``.
 
@@ -468,11 +482,12 @@ def run_extract(spec, out_dir, *, overlay: bool = False, progress: bool = True) 
         fps = spec.fps or 30.0
         sink = OverlayWriter(out / "overlay.mp4", fps=fps)
         on_frame = sink.on_frame
+    fitter = OrientedBoxFitter(**_size_gate(spec, ground_map, background.size))
     if sink is not None:
         with sink:
-            plate = track_frames(frames(), on_frame=on_frame)
+            plate = track_frames(frames(), fitter=fitter, on_frame=on_frame)
     else:
-        plate = track_frames(frames())
+        plate = track_frames(frames(), fitter=fitter)
     table = tracks_table(
         plate, ground_map, classes=spec.vehicles.classes, reference_points=spec.vehicles.reference_points,
         kinematics=spec.kinematics,

@@ -104,7 +104,8 @@ class _Track:
 
     def predicted(self, time_s: float) -> tuple[np.ndarray, float]:
         dt = time_s - self.time
-        return self.center + self.velocity * dt, self.angle + self.omega * dt
+        # the turn rate is extrapolated a short while only: a hidden vehicle is assumed to go straight
+        return self.center + self.velocity * dt, self.angle + self.omega * min(dt, 0.3)
 
 
 def _wrap(a):
@@ -221,7 +222,8 @@ class Tracker:
         angle = a_pred + diff
         c = boxes.center_px[j].astype(np.float64)
         dt = time_s - t.time
-        if dt > 0:
+        if dt > 0 and not boxes.occluded[j]:
+            # a partly hidden box's pose is the least sure: it must not steer the prediction
             v = (c - t.center) / dt
             w = (angle - t.angle) / dt
             k = 1.0 if t.hits == 1 else self.smoothing

@@ -35,8 +35,9 @@ def vehicle_sprite(rng: np.random.Generator, length_px: float, width_px: float, 
     """Top view in the body frame (columns ahead, front at the right), ``ss`` sprite px per plate px."""
     h, w = int(round(width_px * ss)), int(round(length_px * ss))
     img = np.full((h, w), base, np.float32)
-    img[:, int(0.58 * w) : int(0.72 * w)] = base * 0.35  # windscreen
-    img[:, int(0.12 * w) : int(0.22 * w)] = base * 0.45  # rear window
+    side = slice(int(0.12 * h), int(0.88 * h))  # windows sit inside the body's outline
+    img[side, int(0.58 * w) : int(0.72 * w)] = base * 0.35  # windscreen
+    img[side, int(0.12 * w) : int(0.22 * w)] = base * 0.45  # rear window
     img[: int(0.08 * h), int(0.55 * w) : int(0.6 * w)] = base * 0.6  # a mirror-side mark: front/back and left/right differ
     img += cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 2.0 * ss) * 25
     return img
@@ -356,3 +357,107 @@ def test_empty_tracks_table_has_the_full_schema(tmp_path):
     assert table.schema.equals(T.tracks_schema(["T"]))
     pq.write_table(table, tmp_path / "t.parquet")
     assert pq.read_schema(tmp_path / "t.parquet").names == T.tracks_schema(["T"]).names
+
+
+# -- run_extract on small captures written here ------------------------------------
+
+
+def write_capture(tmp_path, frames_bgr: list[np.ndarray], background: np.ndarray, name: str = "cap"):
+    """A capture folder: drone.mp4 (H.264), background.png and capture.json (plain scale ground map)."""
+    import json
+
+    import av
+
+    d = tmp_path / name
+    d.mkdir()
+    cv2.imwrite(str(d / "background.png"), background)
+    with av.open(str(d / "drone.mp4"), "w") as c:
+        s = c.add_stream("libx264", rate=int(FPS))
+        s.width, s.height = background.shape[1], background.shape[0]
+        s.pix_fmt = "yuv420p"
+        s.options = {"crf": "12", "preset": "veryfast"}
+        for f in frames_bgr:
+            for p in s.encode(av.VideoFrame.from_ndarray(f, format="bgr24")):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    spec = {
+        "name": name, "fps": FPS,
+        "drone": {"video": "drone.mp4", "background": "background.png"},
+        "ground": {"px_per_m": PX_PER_M, "origin_px": [PLATE[0] / 2, PLATE[1] / 2]},
+        "vehicles": {"reference_points": {"R": -1.2}},
+    }  # fmt: skip
+    (d / "capture.json").write_text(json.dumps(spec))
+    return d / "capture.json"
+
+
+def _bgr(img: np.ndarray) -> np.ndarray:
+    g = np.clip(img, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
+
+
+def test_run_extract_writes_tracks_and_summary(tmp_path):
+    from truebox.generator.extract.pipeline import run_extract
+    from truebox.generator.spec import load_spec
+
+    rng = np.random.default_rng(11)
+    L, Wd = 4.5, 1.8
+    spr = vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 215)
+    frames, truth, _ = render_scene([Actor(spr, L, Wd, straight(150, 230, np.deg2rad(-15), 120.0))], 2.0, seed=12)
+    plate = textured(np.random.default_rng(12), PLATE[1], PLATE[0])  # render_scene's plate, same seed and order
+    spec_path = write_capture(tmp_path, [_bgr(f.image) for f in frames], _bgr(plate))
+    out = tmp_path / "out"
+    path = run_extract(load_spec(spec_path), out, overlay=True, progress=False)
+    table = pq.read_table(path)
+    assert table.schema.names == T.tracks_schema(["R"]).names
+    ids = table[T.TRACK_ID].to_numpy()
+    assert len(np.unique(ids)) == 1 and table.num_rows >= 0.9 * len(frames)
+    x = table[T.X_M].to_numpy()
+    t = table[T.TIME_S].to_numpy()
+    true_x = (150 + 120.0 * np.cos(np.deg2rad(-15)) * t - PLATE[0] / 2) / PX_PER_M
+    assert np.sqrt(np.mean((x - true_x) ** 2)) < 0.06
+    assert np.abs(np.angle(np.exp(1j * (table[T.YAW_RAD].to_numpy() - np.deg2rad(15))))).max() < np.deg2rad(1.5)
+    info = __import__("json").loads((out / "extract.json").read_text())
+    assert info["counts"]["tracks"] == 1 and info["registration"]["registered"] == len(frames)
+    assert len(info["spec_hash"]) == 64
+    assert (out / "overlay.mp4").stat().st_size > 0
+    assert not list(out.glob(".*tmp*"))
+
+
+def test_run_extract_without_vehicles_gives_an_empty_table(tmp_path):
+    from truebox.generator.extract.pipeline import run_extract
+    from truebox.generator.spec import load_spec
+
+    rng = np.random.default_rng(13)
+    plate = textured(rng, PLATE[1], PLATE[0])
+    frames = [_bgr(plate + rng.normal(0, 1.5, plate.shape)) for _ in range(12)]
+    spec_path = write_capture(tmp_path, frames, _bgr(plate))
+    path = run_extract(load_spec(spec_path), tmp_path / "out", progress=False)
+    table = pq.read_table(path)
+    assert table.num_rows == 0
+    assert table.schema.names == T.tracks_schema(["R"]).names
+
+
+def test_a_failed_run_leaves_no_tracks_file(tmp_path):
+    from truebox.generator.extract.pipeline import run_extract
+    from truebox.generator.spec import load_spec
+
+    rng = np.random.default_rng(14)
+    plate = textured(rng, PLATE[1], PLATE[0])
+    spec_path = write_capture(tmp_path, [_bgr(plate) for _ in range(10)], _bgr(plate))
+    video = spec_path.parent / "drone.mp4"
+    video.write_bytes(video.read_bytes()[:600])  # cut the file: decoding fails part-way
+    out = tmp_path / "out"
+    with pytest.raises(Exception):
+        run_extract(load_spec(spec_path), out, progress=False)
+    assert not (out / "tracks.parquet").exists()
+    assert not [p for p in out.glob("*") if p.name.endswith(".tmp")]
+
+
+def test_cli_reports_a_bad_spec(tmp_path, capsys):
+    from truebox.generator.cli import main
+
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"name": "x"}')
+    assert main(["extract", str(bad), "--out", str(tmp_path / "o")]) == 1
+    assert "drone" in capsys.readouterr().err
