@@ -222,7 +222,9 @@ class MotionDetector:
         gs = self._gain_scale
         gsize = (max(4, int(round(self.work_size[0] * gs))), max(4, int(round(self.work_size[1] * gs))))
         fs = cv2.resize(f, gsize, interpolation=cv2.INTER_AREA)
-        bs = cv2.resize(self._bg, gsize, interpolation=cv2.INTER_AREA)
+        if self._bg_gain is None:
+            self._bg_gain = cv2.resize(self._bg, gsize, interpolation=cv2.INTER_AREA)
+        bs = self._bg_gain
         vs = cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool)
         gain = local_gain(fs, bs, vs, self._gain_window, self._fine_window)
         gain = cv2.resize(gain, self.work_size, interpolation=cv2.INTER_LINEAR)
@@ -403,6 +405,7 @@ class MotionDetector:
         return e_b > 4.0 and e_f < self.ghost_ratio * e_b
 
     def _update_range(self) -> None:
+        self._bg_gain = None
         k = np.ones((3, 3), np.uint8)
         self._bg_min = cv2.erode(self._bg, k)
         self._bg_max = cv2.dilate(self._bg, k)

@@ -198,21 +198,30 @@ def _moving_mask(blobs: Blobs, det: MotionDetector, grow_px: int) -> np.ndarray 
     return m
 
 
-def _warp_to_work(image: np.ndarray, reg: Registration, det: MotionDetector) -> tuple[np.ndarray, np.ndarray]:
+def _warp_to_work(
+    image: np.ndarray, reg: Registration, det: MotionDetector, reduced: np.ndarray | None = None, k_reduced: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
     """The frame resampled straight onto the detector's downscaled plate grid, and its coverage there.
 
     The frame is first reduced by area averaging to about the work scale (no
     aliasing), then warped; both are far cheaper than a full-resolution warp.
+    ``reduced`` is the frame already reduced by the integer ``k_reduced`` (reused).
     """
-    if image.ndim == 2:
-        image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
     h, w = image.shape[:2]
     ww, wh = det.work_size
     S_work = np.diag([ww / det.plate_size[0], wh / det.plate_size[1], 1.0])
-    s = min(1.0, max(S_work[0, 0], S_work[1, 1]) * 1.25)
-    if s < 1.0:
-        small = cv2.resize(image, (max(8, int(round(w * s))), max(8, int(round(h * s)))), interpolation=cv2.INTER_AREA)
-        S_frame = np.diag([small.shape[1] / w, small.shape[0] / h, 1.0])
+    # an integer reduction (fast area averaging) to no less than the work scale
+    k = max(1, int(np.floor(1.0 / max(S_work[0, 0], S_work[1, 1]))))
+    if k > 1:
+        if reduced is not None and k_reduced > 1 and k % k_reduced == 0:
+            m = k // k_reduced
+            small = reduced if m == 1 else cv2.resize(reduced, (reduced.shape[1] // m, reduced.shape[0] // m), interpolation=cv2.INTER_AREA)
+            if small.shape[:2] != (h // k, w // k):
+                small = cv2.resize(image, (w // k, h // k), interpolation=cv2.INTER_AREA)
+        else:
+            small = cv2.resize(image, (w // k, h // k), interpolation=cv2.INTER_AREA)
+        # pixel centres: full = k * small + (k - 1) / 2
+        S_frame = np.array([[1.0 / k, 0, -(k - 1) / (2.0 * k)], [0, 1.0 / k, -(k - 1) / (2.0 * k)], [0, 0, 1.0]])
     else:
         small, S_frame = image, np.eye(3)
     H = S_work @ reg.H_plate_from_frame @ np.linalg.inv(S_frame)
@@ -328,7 +337,10 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
         frames = tqdm(frames, total=expected, unit="frame", desc=f"detect {video.name}", leave=False)
     for frame in frames:
         seen += 1
-        reg = stab.estimate(frame, moving)
+        image = frame.image if frame.image.ndim == 3 else cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
+        k = stab.refine_downscale
+        reduced = None if k == 1 else cv2.resize(image, (image.shape[1] // k, image.shape[0] // k), interpolation=cv2.INTER_AREA)
+        reg = stab.estimate(frame, moving, reduced=reduced)
         if not reg.ok:
             bad.append((frame.index, frame.time_s, reg.reason))
             if expected:
@@ -336,7 +348,7 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
             moving = None
             yield Detected(frame, reg, Blobs.empty(frame.index, frame.time_s), plate_size)
             continue
-        work_image, work_valid = _warp_to_work(frame.image, reg, det)
+        work_image, work_valid = _warp_to_work(image, reg, det, reduced, k)
         blobs = det.detect(work_image, frame.index, frame.time_s, work_valid)
         moving = _moving_mask(blobs, det, grow)
         yield Detected(frame, reg, blobs, plate_size)

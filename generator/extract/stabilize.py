@@ -99,6 +99,8 @@ class Stabilizer:
         window_px: side of the square patch matched around each corner, plate pixels.
         min_ncc: a corner whose patch correlates less than this after matching is dropped.
         refine_passes: re-sample and re-fit rounds of the KLT refinement.
+        refine_downscale: integer reduction of plate and frame for the KLT refinement
+            (default 2 for plates over 2600 px, else 1).
         use_prior: start from the previous frame's homography when it was good.
         ecc_scale: pyramid scale of the ECC refinement.
     """
@@ -120,6 +122,7 @@ class Stabilizer:
         window_px: int = 21,
         min_ncc: float = 0.7,
         refine_passes: int = 3,
+        refine_downscale: int | None = None,
     ):
         if refine not in REFINES:
             raise ValueError(f"refine: expected one of {REFINES}, got {refine!r}")
@@ -147,13 +150,23 @@ class Stabilizer:
             raise ValueError(f"plate: only {0 if des is None else len(kp)} features found; the plate is too plain to register against")
         self._plate_kp = np.float32([k.pt for k in kp])
         self._plate_des = des
-        # Corners for the sub-pixel step, spread evenly over the road area.
-        spacing = max(8.0, np.sqrt(wp * hp / float(n_points)) * 0.7)
-        pts = cv2.goodFeaturesToTrack(self.plate_gray, maxCorners=n_points, qualityLevel=0.005, minDistance=spacing, mask=roi_full, blockSize=7)
-        self._plate_pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
-        if self._plate_pts.shape[0] < self.min_inliers:
-            raise ValueError(f"plate: only {self._plate_pts.shape[0]} corners found in the road area; it is too plain to register against")
-        self._templates = _PatchTemplates(self.plate_gray, self._plate_pts, int(window_px))
+        # Corners for the sub-pixel step, spread evenly over the road area, on the
+        # plate reduced by an integer factor k (large plates: patch matching stays
+        # far below 0.1 px there, and the frame reduction is cheap).
+        k = int(refine_downscale) if refine_downscale else (2 if max(wp, hp) > 2600 else 1)
+        if k < 1:
+            raise ValueError(f"refine_downscale: expected an integer >= 1, got {refine_downscale!r}")
+        self._k = k
+        plate_k = self.plate_gray if k == 1 else cv2.resize(self.plate_gray, (wp // k, hp // k), interpolation=cv2.INTER_AREA)
+        roi_k = None if roi_full is None or k == 1 else cv2.resize(roi_full, (wp // k, hp // k), interpolation=cv2.INTER_NEAREST)
+        spacing = max(8.0, np.sqrt(plate_k.size / float(n_points)) * 0.7)
+        pts = cv2.goodFeaturesToTrack(plate_k, maxCorners=n_points, qualityLevel=0.005, minDistance=spacing, mask=roi_full if k == 1 else roi_k, blockSize=7)
+        pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
+        if pts.shape[0] < self.min_inliers:
+            raise ValueError(f"plate: only {pts.shape[0]} corners found in the road area; it is too plain to register against")
+        self._templates = _PatchTemplates(plate_k, pts, int(window_px))
+        # full-resolution pixel centre of reduced pixel r: k * r + (k - 1) / 2
+        self._T_k = np.array([[1.0 / k, 0, -(k - 1) / (2.0 * k)], [0, 1.0 / k, -(k - 1) / (2.0 * k)], [0, 0, 1.0]])
         self.min_ncc = float(min_ncc)
         self.refine_passes = int(refine_passes)
         if refine == "ecc":
@@ -165,7 +178,12 @@ class Stabilizer:
 
     # -- the verb ------------------------------------------------------------
 
-    def estimate(self, frame: Frame, moving_mask_plate: np.ndarray | None = None) -> Registration:
+    @property
+    def refine_downscale(self) -> int:
+        """The integer reduction of frames for the KLT refinement."""
+        return self._k
+
+    def estimate(self, frame: Frame, moving_mask_plate: np.ndarray | None = None, reduced: np.ndarray | None = None) -> Registration:
         """Frame -> plate homography of one frame.
 
         Args:
@@ -173,6 +191,8 @@ class Stabilizer:
             moving_mask_plate: optional ``(Hp, Wp)`` bool/uint8 mask, plate pixels, of
                 moving objects (the previous frame's detections), or a downscaled copy
                 of it (same aspect); no point there is used.
+            reduced: optionally the frame already reduced by ``refine_downscale`` with
+                area averaging (``(H // k, W // k[, 3])``), to save doing it again.
 
         Returns:
             Registration with ``H_plate_from_frame``; ``ok=False`` with a reason when
@@ -186,7 +206,7 @@ class Stabilizer:
         sel = self._usable_points(moving_mask_plate)
         reasons = []
         if self.use_prior and self._prev is not None and self.refine is not None:
-            reg = self._refine(image, self._predict(), sel)
+            reg = self._refine(image, self._predict(), sel, reduced)
             if reg.ok:
                 self._remember(reg.H_plate_from_frame)
                 return reg
@@ -201,7 +221,7 @@ class Stabilizer:
                 return Registration(H0, n0, rms0, False, "; ".join(reasons + [bad]))
             self._remember(H0)
             return Registration(H0, n0, rms0, True)
-        reg = self._refine(image, H0, sel)
+        reg = self._refine(image, H0, sel, reduced)
         if reg.ok:
             self._remember(reg.H_plate_from_frame)
             return reg
@@ -240,7 +260,7 @@ class Stabilizer:
         hp, wp = self.plate_gray.shape
         if m.ndim != 2 or abs(m.shape[1] / m.shape[0] - wp / hp) > 0.02 * wp / hp or m.shape[0] > hp:
             raise ValueError(f"moving_mask_plate: expected shape {self.plate_gray.shape} (or a downscaled copy), got {m.shape}")
-        pts = self._templates.points
+        pts = apply_homography(np.linalg.inv(self._T_k), self._templates.points)
         iu = np.clip(np.floor(pts[:, 0] * m.shape[1] / wp).astype(int), 0, m.shape[1] - 1)
         iv = np.clip(np.floor(pts[:, 1] * m.shape[0] / hp).astype(int), 0, m.shape[0] - 1)
         return ~m[iv, iu].astype(bool)
@@ -268,17 +288,25 @@ class Stabilizer:
         rms = float(np.sqrt(np.mean(np.sum((apply_homography(H, src[inl]) - dst[inl]) ** 2, axis=1)))) / s
         return _scale(1.0 / s) @ H @ _scale(s), n, rms, ""
 
-    def _refine(self, image: np.ndarray, H0: np.ndarray, sel: np.ndarray) -> Registration:
+    def _refine(self, image: np.ndarray, H0: np.ndarray, sel: np.ndarray, reduced: np.ndarray | None = None) -> Registration:
         size = (image.shape[1], image.shape[0])
         bad = _plausible(H0, size)
         if bad:
             return Registration(H0, 0, float("nan"), False, bad)
         if self.refine == "ecc":
             return self._refine_ecc(image, H0)
-        gray = to_gray(image)
+        k = self._k
+        if k == 1:
+            gray = to_gray(image)
+        elif reduced is not None and reduced.shape[:2] == (image.shape[0] // k, image.shape[1] // k):
+            gray = to_gray(reduced)
+        else:
+            gray = to_gray(cv2.resize(image, (image.shape[1] // k, image.shape[0] // k), interpolation=cv2.INTER_AREA))
+        T, Ti = self._T_k, np.linalg.inv(self._T_k)
         H = H0
         for _ in range(self.refine_passes):
-            src, dst = self._templates.track(gray, H, sel, self.min_ncc)
+            src, dst = self._templates.track(gray, T @ H @ Ti, sel, self.min_ncc)
+            src, dst = apply_homography(Ti, src), apply_homography(Ti, dst)  # back to full-resolution pixels
             if src.shape[0] < self.min_inliers:
                 return Registration(H0, int(src.shape[0]), float("nan"), False, f"only {src.shape[0]} plate corners found in the frame")
             H_fit, inl = cv2.findHomography(src, dst, cv2.USAC_MAGSAC, 1.0, maxIters=2000, confidence=0.999)

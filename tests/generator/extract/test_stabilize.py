@@ -54,13 +54,14 @@ def plate():
     return _plate(0)
 
 
-@pytest.mark.parametrize("method", ["orb", "sift"])
-def test_sequence_registers_to_a_tenth_of_a_pixel(plate, method):
+@pytest.mark.parametrize("method,k", [("orb", 1), ("sift", 1), ("orb", 2)])
+def test_sequence_registers_to_a_tenth_of_a_pixel(plate, method, k):
     rng = np.random.default_rng(1)
-    stab = Stabilizer(plate, method=method)
-    for k in range(4 if method == "orb" else 2):
-        Ht = _H(2.0 * np.sin(k), 1 + 0.01 * np.cos(k), 4.0 * np.sin(k / 2 + 1), 6 * k, -3 * k)
-        reg = stab.estimate(_frame(plate, Ht, rng, k, gain=1.0 + 0.05 * k, cars=4))
+    stab = Stabilizer(plate, method=method, refine_downscale=k)
+    assert stab.refine_downscale == k
+    for i in range(4 if (method, k) == ("orb", 1) else 2):
+        Ht = _H(2.0 * np.sin(i), 1 + 0.01 * np.cos(i), 4.0 * np.sin(i / 2 + 1), 6 * i, -3 * i)
+        reg = stab.estimate(_frame(plate, Ht, rng, i, gain=1.0 + 0.05 * i, cars=4))
         assert reg.ok, reg.reason
         assert reg.inliers >= 40
         assert _err(reg.H_plate_from_frame, Ht) < 0.1
