@@ -153,19 +153,32 @@ def main() -> int:
         print(f"bare JPEG encoding         {n / t_encode:8.1f} frames/s  (baseline; best of {SETTINGS['repeats']}, wall and process CPU time)")
         print(f"encode + frames shard      {n / t_shard:8.1f} frames/s  ratio {t_encode / t_shard:.3f} wall, {c_encode / c_shard:.3f} CPU  (target >= 0.9)")
         print(f"generate, 1 capture        {n / t_job1:8.1f} frames/s  ratio {t_encode / t_job1:.3f} wall, {c_encode / c_job1:.3f} CPU  (the whole job: parts, assembly, COCO images + file)")
-        # 2. workers
-        t0 = time.perf_counter()
+        # 2. workers; "cores busy" (CPU s / wall s of the 1-worker run) shows how much of a core this
+        # process got: on a shared machine, that share, not the worker count, bounds the speed-up
+        import resource
+
+        def cpu_all() -> float:
+            me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+            return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+        c0, t0 = cpu_all(), time.perf_counter()
         generate(specs, tmp / "w1", labeller=labeller, split_rule="single:train", jpeg_quality=args.quality, workers=1)
-        t_w1 = time.perf_counter() - t0
+        t_w1, c_w1 = time.perf_counter() - t0, cpu_all() - c0
         t0 = time.perf_counter()
         generate(specs, tmp / "wN", labeller=labeller, split_rule="single:train", jpeg_quality=args.quality, workers=args.workers)
         t_wn = time.perf_counter() - t0
+        # the forkserver started by the first pool stays up: a second job shows the speed-up once the
+        # one-time start-up (server imports) is paid
+        t0 = time.perf_counter()
+        generate(specs, tmp / "wN2", labeller=labeller, split_rule="single:train", jpeg_quality=args.quality, workers=args.workers)
+        t_wn2 = time.perf_counter() - t0
         same = all(
             (tmp / "w1" / p.relative_to(tmp / "wN")).read_bytes() == p.read_bytes()
             for p in (tmp / "wN").rglob("*") if p.is_file() and ".cache" not in p.parts
         )  # fmt: skip
-        print(f"generate {args.captures} captures, 1 worker  {t_w1:7.2f} s  (baseline)")
-        print(f"generate {args.captures} captures, {args.workers} workers {t_wn:7.2f} s  speed-up {t_w1 / t_wn:.2f}x  (ideal {args.workers}x); same bytes: {same}")
+        print(f"generate {args.captures} captures, 1 worker  {t_w1:7.2f} s  (baseline; {c_w1:.2f} CPU s, i.e. {c_w1 / t_w1:.2f} cores busy)")
+        print(f"generate {args.captures} captures, {args.workers} workers {t_wn:7.2f} s  speed-up {t_w1 / t_wn:.2f}x  (ideal {args.workers}x, incl. worker start-up); same bytes: {same}")
+        print(f"  again, warm worker server    {t_wn2:7.2f} s  speed-up {t_w1 / t_wn2:.2f}x")
     return 0
 
 
