@@ -6,13 +6,15 @@ Two phases:
    extract the drone tracks (or reuse the cached extraction, keyed by the spec's
    sha256 and the extraction code's hash), calibrate the roadside camera,
    label every roadside frame inside the drone's time span, encode the frames
-   as JPEG once, and write ``{cache}/parts/{capture_id}-{key}/`` (frames and
-   tracks Parquet plus ``done.json``, written last). A part whose ``done.json``
+   as JPEG once, and write ``{cache}/parts/{capture_id}-{key}/``: frames and
+   tracks Parquet, the capture's COCO images and annotations (``coco.json``),
+   the JPEG files, and ``done.json``, written last. A part whose ``done.json``
    matches its key and whose files match their sha256 is reused as is.
 2. **Assembly** (in this process): assign frames to splits, cut each split
    into shards, stream the parts' row groups into ``data/`` and ``tracks/``,
-   write the COCO images (the same JPEG bytes) and per-split COCO files, the
-   dataset card and the manifest. Each file is renamed into place when
+   hard-link (or copy) the parts' JPEG files into ``images/{split}/``, merge
+   and renumber the parts' COCO annotations per split, write the dataset card
+   and the manifest. Each file is renamed into place when
    complete and then listed in the (incomplete) manifest; a rerun with the same
    arguments skips every listed file whose sha256 still matches.
 
