@@ -142,8 +142,8 @@ def _rotated(template: np.ndarray, deg: float) -> tuple[np.ndarray, np.ndarray]:
     d = int(np.ceil(np.hypot(h, w))) | 1
     M = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), deg, 1.0)
     M[:, 2] += [(d - w) / 2, (d - h) / 2]
-    rot = cv2.warpAffine(template, M, (d, d), flags=cv2.INTER_LINEAR, borderValue=0)
-    mask = cv2.warpAffine(np.ones_like(template), M, (d, d), flags=cv2.INTER_NEAREST, borderValue=0)
+    rot = cv2.warpAffine(template.astype(np.float32), M, (d, d), flags=cv2.INTER_LINEAR, borderValue=0)
+    mask = cv2.warpAffine(np.ones(template.shape, np.float32), M, (d, d), flags=cv2.INTER_NEAREST, borderValue=0)
     return rot, mask
 
 
@@ -153,15 +153,16 @@ def paper_search(gray: np.ndarray, box_xyxy, template: np.ndarray, step_deg: flo
     u0, v0, u1, v1 = (int(x) for x in box_xyxy)
     for k in range(int(round(360 / step_deg))):
         deg = k * step_deg
-        rot, _ = _rotated(template, deg)
+        rot, mask = _rotated(template, deg)
         d = rot.shape[0]
         pad = d // 2 + 2
         x0, y0 = max(u0 - pad, 0), max(v0 - pad, 0)
         x1, y1 = min(u1 + pad, gray.shape[1]), min(v1 + pad, gray.shape[0])
-        region = gray[y0:y1, x0:x1]
+        region = gray[y0:y1, x0:x1].astype(np.float32)
         if region.shape[0] < d or region.shape[1] < d:
             continue
-        res = cv2.matchTemplate(region, rot, cv2.TM_CCOEFF_NORMED)
+        res = cv2.matchTemplate(region, rot, cv2.TM_CCOEFF_NORMED, mask=mask)
+        res = np.nan_to_num(res, nan=-1.0, posinf=-1.0, neginf=-1.0)
         _, mx, _, loc = cv2.minMaxLoc(res)
         if mx > best[0]:
             best = (mx, np.array([x0 + loc[0] + (d - 1) / 2, y0 + loc[1] + (d - 1) / 2]), -np.deg2rad(deg))

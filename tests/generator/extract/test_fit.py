@@ -1,0 +1,112 @@
+"""OrientedBoxFitter pieces on images made here: coarse rectangles, sub-pixel body, alignment, shadows."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from truebox.generator.extract.fit import OrientedBoxFitter, body_from_coverage, coarse_boxes, merge_fragments
+from truebox.generator.extract.track import Tracker
+from truebox.generator.extract.types import Blobs
+
+
+def rect_mask(h, w, center, angle, L, W, k=8):
+    """Area-exact mask of a rotated rectangle (supersampled k x)."""
+    big = np.zeros((h * k, w * k), np.uint8)
+    c, s = np.cos(angle), np.sin(angle)
+    f, p = np.array([c, s]), np.array([-s, c])
+    pts = np.array([center + f * L / 2 + p * W / 2, center + f * L / 2 - p * W / 2, center - f * L / 2 - p * W / 2, center - f * L / 2 + p * W / 2])
+    cv2.fillPoly(big, [np.round(((pts + 0.5) * k - 0.5) * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
+    return cv2.resize(big.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA)
+
+
+def one_blob(mask: np.ndarray, frame: int = 0) -> Blobs:
+    vv, uu = np.nonzero(mask)
+    box = np.array([[uu.min(), vv.min(), uu.max() + 1, vv.max() + 1]], float)
+    m = mask[vv.min() : vv.max() + 1, uu.min() : uu.max() + 1]
+    z = np.zeros(1)
+    return Blobs(frame, frame / 30.0, box, (m,), z, z, z, np.zeros(1, bool), np.array([[uu.mean(), vv.mean()]]))
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 17.0, -64.0, 90.0])
+def test_coarse_box_follows_the_long_axis(angle_deg):
+    a = np.deg2rad(angle_deg)
+    mask = rect_mask(120, 160, np.array([80.3, 60.7]), a, 70.0, 30.0) >= 0.5
+    box = coarse_boxes(one_blob(mask))
+    assert box.center_px[0] == pytest.approx([80.3, 60.7], abs=0.5)
+    f = box.forward_px[0]
+    assert abs(f[0] * np.sin(a) - f[1] * np.cos(a)) < np.sin(np.deg2rad(2.0))
+    assert box.length_px[0] == pytest.approx(70.0, abs=2.0) and box.width_px[0] == pytest.approx(30.0, abs=2.0)
+
+
+def test_body_from_soft_coverage_is_sub_pixel():
+    cov = rect_mask(60, 120, np.array([58.37, 29.81]), np.deg2rad(1.3), 80.0, 33.0)
+    body = body_from_coverage(cov)
+    # the test's own rasterisation grows the rectangle by about 1/16 px a side
+    assert body.offset_px == pytest.approx([58.37, 29.81], abs=0.1)
+    assert np.rad2deg(body.angle_rad) == pytest.approx(1.3, abs=0.15)
+    assert body.length_px == pytest.approx(80.0, abs=0.2) and body.width_px == pytest.approx(33.0, abs=0.2)
+
+
+def test_merge_fragments_joins_a_cut_vehicle_but_not_two_side_by_side():
+    whole = rect_mask(80, 120, np.array([60.0, 40.0]), 0.0, 70.0, 28.0) >= 0.5
+    cut = whole.copy()
+    cut[:, 58:60] = False  # the detector lost a band across the roof
+    parts = []
+    for sl in (np.s_[:, :59], np.s_[:, 59:]):
+        m = np.zeros_like(cut)
+        m[sl] = cut[sl]
+        parts.append(m)
+    blobs = Blobs(0, 0.0, np.array([[b[1].min(), b[0].min(), b[1].max() + 1, b[0].max() + 1] for b in (np.nonzero(p) for p in parts)], float),
+                  tuple(p[np.nonzero(p)[0].min() : np.nonzero(p)[0].max() + 1, np.nonzero(p)[1].min() : np.nonzero(p)[1].max() + 1] for p in parts),
+                  np.ones(2), np.zeros(2), np.zeros(2), np.zeros(2, bool), np.zeros((2, 2)))  # fmt: skip
+    assert len(merge_fragments(blobs, 100.0, 40.0)) == 1
+    assert len(merge_fragments(blobs, 100.0, 20.0)) == 2  # a union wider than any vehicle stays apart
+
+
+def textured(rng, h, w, amp=30.0, base=120.0):
+    n = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 1.5)
+    return n / n.std() * amp + base
+
+
+def test_alignment_recovers_sub_pixel_pose_and_yaw_sign():
+    """A textured body moved by a known sub-pixel shift and a 2 degree turn: a translation-only or mirrored fit fails this."""
+    rng = np.random.default_rng(0)
+    H, W = 160, 240
+    plate = textured(rng, H, W)
+    body = textured(rng, H, W, amp=40, base=200)
+    fitter = OrientedBoxFitter()
+    tracker = Tracker(min_hits=1)
+    poses = [(np.array([100.0 + 3.1 * k, 80.0 + 0.7 * k]), np.deg2rad(10.0 + 0.5 * k)) for k in range(6)]
+    got = []
+    for k, (c, a) in enumerate(poses):
+        m = rect_mask(H, W, c, a, 60.0, 26.0)
+        # the body's texture moves with it: sample it in body coordinates
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])  # plate -> body texture
+        tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        img = m * tex + (1 - m) * plate + rng.normal(0, 1.0, (H, W))
+        blobs = one_blob(m >= 0.5, k)
+        boxes = fitter.fit(np.clip(img, 0, 255).astype(np.uint8), blobs, tracker.predict(k / 30.0))
+        st = tracker.update(boxes, k / 30.0)
+        if fitter.has_template(int(st.track_id[0])):
+            got.append((k, st.center_px[0].copy(), st.angle_rad[0]))
+    assert len(got) >= 3
+    k0, c0, a0 = got[0]
+    for k, c, a in got[1:]:
+        dc_true = poses[k][0] - poses[k0][0]
+        da_true = poses[k][1] - poses[k0][1]
+        # template frame moves rigidly with the body: compare motions (the frame's offset cancels)
+        R = lambda t: np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])  # noqa: E731
+        off = R(a0).T @ (c0 - poses[k0][0])
+        pred = poses[k][0] + R(a) @ off
+        assert np.linalg.norm(c - pred) < 0.1
+        assert np.rad2deg(abs(np.angle(np.exp(1j * (a - a0 - da_true))))) < 0.1
+        assert np.linalg.norm((c - c0) - dc_true) < 0.5
+
+
+def test_fit_rejects_bad_valid_mask_shape():
+    fitter = OrientedBoxFitter()
+    with pytest.raises(ValueError, match="valid_mask"):
+        fitter.fit(np.zeros((20, 30), np.uint8), Blobs.empty(0, 0.0), None, valid_mask=np.ones((5, 5), bool))
