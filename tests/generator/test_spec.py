@@ -195,3 +195,19 @@ def test_loader_and_json_schema_agree(label, mutate) -> None:
 
 def test_json_schema_is_itself_valid() -> None:
     jsonschema.Draft202012Validator.check_schema(json.loads(SCHEMA_PATH.read_text()))
+
+
+def test_json_schema_lists_every_field_of_the_config_objects() -> None:
+    """Keys the loader accepts (the config dataclasses' fields) are the schema's properties."""
+    from dataclasses import fields
+
+    from truebox.generator.spec import KinematicsSpec, VehicleClass
+
+    props = json.loads(SCHEMA_PATH.read_text())["properties"]
+    assert {f.name for f in fields(KinematicsSpec)} == set(props["kinematics"]["properties"])
+    classes = props["vehicles"]["properties"]["classes"]["additionalProperties"]["properties"]
+    assert {f.name for f in fields(VehicleClass)} == set(classes)
+    for key in props["kinematics"]["properties"]:
+        value = {"smoother": "rts", "causal": True}.get(key, 1)
+        doc = _mutate("kinematics", {key: value})(_doc())
+        parse_spec(doc, "/nonexistent/capture.json", check_files=False)
