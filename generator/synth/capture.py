@@ -244,7 +244,13 @@ def _render(scenario, out, seed, seconds, size, gsd, fps, roadside, gps, dropped
     sun = 0.55 * np.array([np.cos(sun_az), np.sin(sun_az)])
     cloud = CloudShadow(rng, canvas.size, m_per_px)
     phase = float(rng.uniform(0, 2 * np.pi))
-    drone = DroneRenderer(canvas, layers, size, m_per_px, sun, cloud, exposure_phase=phase)
+    relief = None
+    if cfg.relief_altitude_m is not None:
+        if not cfg.relief_altitude_m > 5.0:
+            raise ValueError(f"relief_altitude_m: expected a drone altitude above 5 m, got {cfg.relief_altitude_m}")
+        nadir = apply_homography(np.linalg.inv(scene.H_plate_from_ground), np.array([size[0] / 2.0, size[1] / 2.0]))
+        relief = (float(nadir[0]), float(nadir[1]), float(cfg.relief_altitude_m))
+    drone = DroneRenderer(canvas, layers, size, m_per_px, sun, cloud, exposure_phase=phase, relief=relief)
     if scene.parked:  # parked vehicles are part of the plate
         ground = layers.ground.astype(np.float32)
         poses = [Pose(np.asarray(v.trajectory.motion(np.zeros(1)).xy_m[0]), float(v.trajectory.motion(np.zeros(1)).yaw_rad[0]),
@@ -256,9 +262,10 @@ def _render(scenario, out, seed, seconds, size, gsd, fps, roadside, gps, dropped
         for p in poses:
             r = drone.body_rect(p)
             if r is not None:
-                drone.draw_body(ground[r[1] : r[3], r[0] : r[2]], r, p)
+                draw = drone.draw_leaning_body if relief is not None else drone.draw_body
+                draw(ground[r[1] : r[3], r[0] : r[2]], r, p)
         layers = PlateLayers(np.clip(ground + 0.5, 0, 255).astype(np.uint8), layers.tree_bgr, layers.tree_alpha)
-        drone = DroneRenderer(canvas, layers, size, m_per_px, sun, cloud, exposure_phase=phase)
+        drone = DroneRenderer(canvas, layers, size, m_per_px, sun, cloud, exposure_phase=phase, relief=relief)
     looks = {v.track_id: make_vehicle_look(rng, v.cls, v.length_m, v.width_m) for v in scene.vehicles}
 
     # truth

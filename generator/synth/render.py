@@ -153,6 +153,7 @@ class DroneRenderer:
         noise_sigma: float = 2.2,
         exposure_phase: float = 0.0,
         vignetting: float = 0.1,
+        relief: tuple[float, float, float] | None = None,
     ):
         self.canvas = canvas
         self.layers = layers
@@ -163,6 +164,8 @@ class DroneRenderer:
         self.cloud = cloud
         self.noise_sigma = noise_sigma
         self.exposure_phase = exposure_phase
+        # (nadir X, nadir Y, altitude), metres: tall bodies lean away from the nadir
+        self.relief = relief
         self._sprites: dict[int, np.ndarray] = {}
         w, h = frame_size
         xx, yy = np.meshgrid(np.linspace(-1, 1, w, dtype=np.float32), np.linspace(-h / w, h / w, h, dtype=np.float32))
@@ -188,17 +191,21 @@ class DroneRenderer:
         footprint and the footprint moved along the sun direction by the height,
         slightly inset, with a penumbra that widens with height.
         """
-        x0, y0, x1, y1 = rect
         foot = box_corners(p.xy_m[None], p.yaw_rad, p.length_m - 0.15, p.width_m - 0.15)[0]
         pts = np.concatenate([foot, foot + self.sun * p.height_m * 0.9])
-        hull_px = apply_homography(self.canvas.H_canvas_from_ground, pts) - [x0, y0]
-        hull = cv2.convexHull(hull_px.astype(np.float32)).reshape(-1, 2).astype(np.float64)
         soft_px = (0.1 + 0.04 * p.height_m) / self.m_per_px
+        cover = self._hull_cover(rect, pts, soft_px)
+        img *= (1.0 - strength * cover)[..., None]
+
+    def _hull_cover(self, rect, pts_ground: np.ndarray, soft_px: float) -> np.ndarray:
+        """Soft coverage ``(h, w)`` of the convex hull of ground points ``(n, 2)`` over the pixels of ``rect``."""
+        x0, y0, x1, y1 = rect
+        hull_px = apply_homography(self.canvas.H_canvas_from_ground, pts_ground) - [x0, y0]
+        hull = cv2.convexHull(hull_px.astype(np.float32)).reshape(-1, 2).astype(np.float64)
         u, v = np.meshgrid(np.arange(x1 - x0, dtype=np.float64), np.arange(y1 - y0, dtype=np.float64))
         d = np.full(u.shape, -np.inf)
         e1, e2 = hull[1] - hull[0], hull[2 % len(hull)] - hull[0]
-        area2 = e1[0] * e2[1] - e1[1] * e2[0]
-        orient = 1.0 if area2 > 0 else -1.0
+        orient = 1.0 if e1[0] * e2[1] - e1[1] * e2[0] > 0 else -1.0
         for i in range(len(hull)):
             p0, p1 = hull[i], hull[(i + 1) % len(hull)]
             e = p1 - p0
@@ -206,25 +213,45 @@ class DroneRenderer:
             if n_len < 1e-9:
                 continue
             # outward distance of each pixel centre from this edge
-            out = orient * ((u - p0[0]) * e[1] - (v - p0[1]) * e[0]) / n_len
-            d = np.maximum(d, out)
-        cover = np.clip(0.5 - d / soft_px, 0.0, 1.0).astype(np.float32)
-        img *= (1.0 - strength * cover)[..., None]
+            d = np.maximum(d, orient * ((u - p0[0]) * e[1] - (v - p0[1]) * e[0]) / n_len)
+        return np.clip(0.5 - d / soft_px, 0.0, 1.0).astype(np.float32)
+
+    def roof_pose(self, p: Pose) -> Pose:
+        """Where the roof appears: the footprint scaled about the nadir by ``A / (A - h)`` (relief displacement)."""
+        nx, ny, alt = self.relief
+        k = alt / max(alt - p.height_m, 1e-3)
+        nadir = np.array([nx, ny])
+        return Pose(nadir + k * (p.xy_m - nadir), p.yaw_rad, p.length_m * k, p.width_m * k, p.height_m, p.look)
 
     def body_rect(self, p: Pose) -> tuple[int, int, int, int] | None:
         corners = box_corners(p.xy_m[None], p.yaw_rad, p.length_m, p.width_m)[0]
+        if self.relief is not None:
+            r = self.roof_pose(p)
+            corners = np.concatenate([corners, box_corners(r.xy_m[None], r.yaw_rad, r.length_m, r.width_m)[0]])
         return _rect_of(apply_homography(self.canvas.H_canvas_from_ground, corners), self.canvas.size)
+
+    def draw_leaning_body(self, img: np.ndarray, rect, p: Pose) -> None:
+        """A body of height h seen from a finite altitude: shaded side panels up to the displaced roof."""
+        roof = self.roof_pose(p)
+        foot = box_corners(p.xy_m[None], p.yaw_rad, p.length_m, p.width_m)[0]
+        top = box_corners(roof.xy_m[None], roof.yaw_rad, roof.length_m, roof.width_m)[0]
+        cover = self._hull_cover(rect, np.concatenate([foot, top]), 1.0)[..., None]
+        side = p.look.body_bgr.astype(np.float32) * 0.62
+        img *= 1.0 - cover
+        img += side * cover
+        self.draw_body(img, rect, roof)
 
     def draw_body(self, img: np.ndarray, rect, p: Pose) -> None:
         """Paint the vehicle's top view into ``img`` (float32, the ``rect``-sized region) with anti-aliased box edges."""
-        x0, y0, x1, y1 = rect
         a, b = _body_coords(self.canvas, rect, p.xy_m, p.yaw_rad)
-        mpp = self.m_per_px
-        d = rounded_box_distance(a, b, p.length_m / 2, p.width_m / 2, p.look.corner_radius_m)
-        alpha = edge_alpha(d / mpp)
+        # the sprite was made for the look's own size; a displaced roof is the same texture, scaled
+        sa = p.look.length_m / p.length_m if p.look.length_m > 0 else 1.0
+        sb = p.look.width_m / p.width_m if p.look.width_m > 0 else 1.0
+        d = rounded_box_distance(a, b, p.length_m / 2, p.width_m / 2, p.look.corner_radius_m / sa)
+        alpha = edge_alpha(d / self.m_per_px)
         cx, cy = p.look.centre_px
-        mx = (a / p.look.m_per_px + cx).astype(np.float32)
-        my = (cy - b / p.look.m_per_px).astype(np.float32)
+        mx = (a * sa / p.look.m_per_px + cx).astype(np.float32)
+        my = (cy - b * sb / p.look.m_per_px).astype(np.float32)
         col = cv2.remap(self._sprite_for(p.look), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
         img *= (1.0 - alpha)[..., None]
         img += col * alpha[..., None]
@@ -282,7 +309,10 @@ class DroneRenderer:
         for p, _, br in items:
             r = clip(br)
             if r is not None:
-                self.draw_body(view.at(r), r, p)
+                if self.relief is not None and p.height_m > 0:
+                    self.draw_leaning_body(view.at(r), r, p)
+                else:
+                    self.draw_body(view.at(r), r, p)
 
     def _draw_walker(self, sub: np.ndarray, r, xy: np.ndarray, r_m: float) -> None:
         """A pedestrian seen from above: a soft shadow, shoulders, a dark head (float32 ``sub`` of ``r``)."""

@@ -61,6 +61,10 @@ class ScenarioConfig:
         misclick: add one ~30 px mis-click to the roadside correspondences.
         roadside_size: roadside ``(width, height)``; roadside_fps its frame rate.
         standstill_speed_mps: heading and slip are NaN below this speed.
+        relief_altitude_m: drone altitude for relief displacement (tall bodies lean away
+            from the nadir, their roofs drawn where a camera at that height sees them;
+            the truth stays the ground footprint). None: an orthographic top view.
+        crf, preset: x264 settings.
     """
 
     name: str
@@ -76,6 +80,7 @@ class ScenarioConfig:
     roadside_size: tuple[int, int] = (1280, 720)
     roadside_fps: float = 30.0
     standstill_speed_mps: float = 0.2
+    relief_altitude_m: float | None = None
     crf: int = 18
     preset: str = "medium"
 

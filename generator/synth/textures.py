@@ -272,6 +272,7 @@ class VehicleLook:
         window_bgr: ``(3,)``.
         corner_radius_m: rounding of the silhouette's corners (the true box is the
             tight rectangle around it, as an annotator would draw it).
+        length_m, width_m: the body size the sprite was made for.
     """
 
     sprite: np.ndarray
@@ -279,6 +280,8 @@ class VehicleLook:
     body_bgr: np.ndarray
     window_bgr: np.ndarray
     corner_radius_m: float = 0.0
+    length_m: float = 0.0
+    width_m: float = 0.0
 
     @property
     def centre_px(self) -> tuple[float, float]:
@@ -359,4 +362,5 @@ def make_vehicle_look(rng: np.random.Generator, cls: str, length_m: float, width
     img *= (1.0 - 0.35 * np.exp(-np.clip(edge, 0, None) / 0.07))[..., None]
     img += rng.standard_normal((h_px, w_px, 1)).astype(np.float32) * 2.0
     sprite = np.clip(img + 0.5, 0, 255).astype(np.uint8)
-    return VehicleLook(sprite=sprite, m_per_px=mpp, body_bgr=body.astype(np.float32), window_bgr=glass.astype(np.float32), corner_radius_m=float(radius))
+    return VehicleLook(sprite=sprite, m_per_px=mpp, body_bgr=body.astype(np.float32), window_bgr=glass.astype(np.float32), corner_radius_m=float(radius),
+                       length_m=float(L), width_m=float(W))  # fmt: skip

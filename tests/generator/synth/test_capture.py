@@ -288,3 +288,28 @@ def test_empty_random_scene_is_still_a_capture(tmp_path):
     path = render_capture("random", tmp_path, seed=1, n_vehicles=0, **TINY)
     assert load_truth(path).num_rows == 0
     assert load_spec(path).name == "synth-random"
+
+
+def test_relief_displacement_leans_tall_bodies_away_from_the_nadir(tmp_path):
+    import av
+    import cv2
+
+    def truck_centroid(path):
+        spec = load_spec(path)
+        plate = cv2.imread(str(spec.drone.background)).astype(np.float32)
+        H = np.asarray(load_truth_frames(path).to_pandas().loc[0, "H_plate_from_frame"]).reshape(3, 3)
+        with av.open(str(spec.drone.video)) as c:
+            img = next(iter(c.decode(video=0))).to_ndarray(format="bgr24")
+        diff = np.abs(cv2.warpPerspective(img, H, plate.shape[1::-1]).astype(np.float32) - plate).sum(axis=2) > 60
+        row = load_truth(path).to_pandas().query("frame == 0 and `class` == 'truck'").iloc[0]
+        u0, v0 = row[T.CENTER_U_PX], row[T.CENTER_V_PX]
+        vv, uu = np.nonzero(diff[int(v0) - 30 : int(v0) + 30, int(u0) - 80 : int(u0) + 80])
+        return np.array([uu.mean() + int(u0) - 80, vv.mean() + int(v0) - 30]), np.array([u0, v0]), spec
+
+    kw = dict(TINY, size=(768, 432), seed=3, start_s=1.0)
+    flat_c, centre, _ = truck_centroid(render_capture("mcity", tmp_path / "flat", **kw))
+    lean_c, centre2, spec = truck_centroid(render_capture("mcity", tmp_path / "lean", relief_altitude_m=40.0, **kw))
+    np.testing.assert_allclose(centre, centre2)  # the truth is the footprint either way
+    away = (centre - np.array([384.0, 216.0])) / np.linalg.norm(centre - np.array([384.0, 216.0]))
+    gain_px = float((lean_c - flat_c) @ away)
+    assert gain_px > 4.0  # the roof moves ~3 m (~25 px) for a 3.5 m truck ~35 m from the nadir seen from 40 m
