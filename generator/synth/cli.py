@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clip", default=None, help="VCI-DUT clip for replay (same as replay:<clip>)")
     parser.add_argument("--start", type=float, default=None, metavar="S", help="scenario time (replay: clip time) at which the capture starts")
     parser.add_argument("--vehicles", type=int, default=None, help="number of moving vehicles (random)")
+    parser.add_argument("--relief-altitude", type=float, default=None, metavar="M",
+                        help="drone altitude for relief displacement (tall vehicles lean away from the nadir); default: none")
     parser.add_argument("--realdata", type=Path, default=None, help="VCI-DUT folder (default: env TRUEBOX_REALDATA, else the shared copy)")
     parser.add_argument("--preset", default=None, help="x264 preset (default medium)")
     parser.add_argument("--crf", type=int, default=None, help="x264 CRF (default 18)")
@@ -51,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["preset"] = args.preset
     if args.crf is not None:
         overrides["crf"] = args.crf
+    if args.relief_altitude is not None:
+        overrides["relief_altitude_m"] = args.relief_altitude
     try:
         path = render_capture(
             args.scenario, args.out, seed=args.seed, seconds=args.seconds, size=args.size, gsd=args.gsd, fps=args.fps,
