@@ -69,16 +69,34 @@ def run_pycocotools(coco, res):
     return np.asarray(e.stats[:12])
 
 
-def run_faster(coco, res):
+def run_faster(coco, res, core_time=None):
     from faster_coco_eval import COCO, COCOeval_faster
 
     with contextlib.redirect_stdout(io.StringIO()):
         gt = COCO(coco)
         e = COCOeval_faster(gt, gt.loadRes(res), "bbox")
+        t = time.perf_counter()
         e.evaluate()
         e.accumulate()
         e.summarize()
+        if core_time is not None:
+            core_time.append(time.perf_counter() - t)
     return np.asarray(e.stats[:12])
+
+
+def core_times(coco, res, repeats):
+    """Matching + accumulation only: faster-coco-eval after its index and loadRes, ours after parsing."""
+    fc = []
+    for _ in range(repeats):
+        run_faster(copy.deepcopy(coco), copy.deepcopy(res), fc)
+    truth, dets = instances_from_coco(coco), instances_from_results(res)
+    ids, cats = [im["id"] for im in coco["images"]], [c["id"] for c in coco["categories"]]
+    ours = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        Evaluator(truth, dets, ids, cats).evaluate()
+        ours.append(time.perf_counter() - t)
+    return min(fc), min(ours)
 
 
 def run_ours(coco, res):
@@ -140,6 +158,9 @@ def main() -> None:
     print("stats:", {k: round(float(v), 6) for k, v in zip(COCO_STATS, s_us)})
     print(f"time  pycocotools {t_py:.3f} s   faster-coco-eval {t_fc:.3f} s   truebox {t_us:.3f} s")
     print(f"ratio truebox / faster-coco-eval = {t_us / t_fc:.3f}   truebox / pycocotools = {t_us / t_py:.3f}")
+    c_fc, c_us = core_times(coco, res, args.repeats)
+    print(f"matching + accumulation only (no parsing / indexing): faster-coco-eval {c_fc:.3f} s   truebox {c_us:.3f} s   "
+          f"ratio {c_us / c_fc:.3f}")  # fmt: skip
 
     truth = instances_from_coco(coco)
     dets = instances_from_results(res)
