@@ -35,6 +35,8 @@ def main() -> None:
 
     w, h = (int(x) for x in args.size.split("x"))
     with tempfile.TemporaryDirectory() as tmp:
+        # warm-up: imports and first-use costs are not the renderer's
+        render_capture(args.scenario, Path(tmp) / "warm", seconds=0.1, size=(128, 72), fps=10.0, roadside=args.roadside, preset="ultrafast", threads=1)
         out = Path(tmp) / "cap"
         c0, t0 = time.process_time(), time.perf_counter()
         render_capture(args.scenario, out, seed=args.seed, seconds=args.seconds, size=(w, h), fps=args.fps,

@@ -1,4 +1,4 @@
-"""Shared session fixtures: small seeded synthetic captures with exact truth, and the real-data folder.
+"""Shared pytest fixtures, rendered once per run: seeded synthetic captures with exact truth; the real data.
 
 ``synth_capture_small``: the mcity scene (the truck turning left, the standing
 car, roadside camera, GPS) at 640x360, 2.5 s at 30 fps, starting as the truck

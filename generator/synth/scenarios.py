@@ -202,7 +202,7 @@ class Scene:
     source: dict = field(default_factory=dict)
 
 
-# -- geometry helpers -----------------------------------------------------------
+# -- geometry ----------------------------------------------------------------------
 
 
 def plate_from_ground(size: tuple[int, int], gsd_m: float, centre_px: tuple[float, float], rotation_deg: float, perspective: float) -> np.ndarray:
