@@ -229,11 +229,11 @@ def test_turning_truck_keeps_yaw_through_90_degrees():
         # drives east, then turns left (north on the ground: up on screen) through 90 degrees
         if t < 1.0:
             return np.array([centre[0] - 90 + 90 * t, centre[1] - radius]), 0.0
-        phi = min((t - 1.0) * 0.6, np.pi / 2)
+        phi = min((t - 1.0) * 0.8, np.pi / 2)
         c = centre + radius * np.array([np.sin(phi), -np.cos(phi)])
         return c, -phi
 
-    frames, truth, canopy = render_scene([Actor(spr, L, Wd, pose)], 4.0, seed=2)
+    frames, truth, canopy = render_scene([Actor(spr, L, Wd, pose)], 3.2, seed=2)
     plate, table = extract(frames)
     res = score(table, truth, canopy)
     assert_good(res, 1)
@@ -403,7 +403,7 @@ def test_run_extract_writes_tracks_and_summary(tmp_path):
     rng = np.random.default_rng(11)
     L, Wd = 4.5, 1.8
     spr = vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 215)
-    frames, truth, _ = render_scene([Actor(spr, L, Wd, straight(150, 230, np.deg2rad(-15), 120.0))], 2.0, seed=12)
+    frames, truth, _ = render_scene([Actor(spr, L, Wd, straight(150, 230, np.deg2rad(-15), 120.0))], 1.3, seed=12)
     plate = textured(np.random.default_rng(12), PLATE[1], PLATE[0])  # render_scene's plate, same seed and order
     spec_path = write_capture(tmp_path, [_bgr(f.image) for f in frames], _bgr(plate))
     out = tmp_path / "out"
