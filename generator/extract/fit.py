@@ -697,8 +697,49 @@ def body_from_coverage(
     if not (x1 > x0 and y1 > y0):
         return None
     xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    if image is not None:
+        # a vehicle seen from above is mirror-symmetric about its axis, its shadow is not:
+        # the symmetry line is the centre line, and only the nearer side's edge is the body's
+        axis = _mirror_axis(img, aligned >= 0.9, ys, xsel, ym, search_px)
+        if axis is not None:
+            half = min(axis - y0, y1 - axis)
+            if half > 0.25 * (y1 - y0):
+                ym, y0, y1 = axis, axis - half, axis + half
     centre = np.array([mc + ca * xm - sa * ym, mr + sa * xm + ca * ym])
     return BodyGeometry(centre, float(angle), float(x1 - x0), float(y1 - y0), 0)
+
+
+def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.ndarray, start: float, search: float) -> float | None:
+    """Across-axis position (in ``ys`` units) about which the image rows of the body's core mirror best."""
+    step = ys[1] - ys[0]
+    cols = np.flatnonzero(xsel)
+    if cols.size < 4:
+        return None
+    rows_core = core[:, cols].mean(axis=1) >= 0.5
+    if rows_core.sum() < 8:
+        return None
+    patch = img[:, cols]
+    best, scores, cands = None, [], np.arange(start - search, start + search + 1e-9, step)
+    for y in cands:
+        # row index i mirrors to 2 * y - ys[i]
+        src = (2.0 * y - ys - ys[0]) / step
+        ok = rows_core & (src >= 0) & (src <= ys.size - 1)
+        if ok.sum() < 8:
+            scores.append(-1.0)
+            continue
+        i0 = np.clip(np.floor(src[ok]).astype(int), 0, ys.size - 2)
+        f = (src[ok] - i0)[:, None]
+        mirrored = (1 - f) * patch[i0] + f * patch[i0 + 1]
+        scores.append(_ncc(patch[ok], mirrored))
+    scores = np.array(scores)
+    k = int(np.argmax(scores))
+    if scores[k] < 0.5 or k in (0, scores.size - 1):
+        return None
+    a, b, c = scores[k - 1], scores[k], scores[k + 1]
+    den = a - 2 * b + c
+    off = 0.5 * (a - c) / den if den < 0 else 0.0
+    best = float(cands[k] + off * step)
+    return best
 
 
 def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float) -> float:
