@@ -14,7 +14,7 @@ Same frames, same DataLoader worker count and batch size for every method, one r
 
 Without ``--data`` the dataset is written first with the emitter's own writers
 (``generator.emit``: frames table, ``ShardWriter``, ``CocoWriter``) from frames tiled out of
-the real VCI-DUT background plates, with random vehicles. Each method runs ``--repeats``
+the real VCI-DUT background plates, with random vehicles painted in. Each method runs ``--repeats``
 times, interleaved; the best pass counts. Prints frames/s and the ratios.
 
     .venv/bin/python scripts/bench_loaders.py --frames 400 --workers 2
@@ -53,6 +53,18 @@ def _tile_frame(plates: list[torch.Tensor], rng: np.random.Generator, height: in
             tiles.append(p[:, y : y + th, x : x + tw])
         rows.append(torch.cat(tiles, dim=2))
     return torch.cat(rows, dim=1).contiguous()
+
+
+def _draw_vehicles(frame: torch.Tensor, labels: SimpleNamespace, rng: np.random.Generator) -> torch.Tensor:
+    """Paint every vehicle as a box of one body colour with a darker roof band (so a detector has something to learn)."""
+    out = frame.clone()
+    for x0, y0, x1, y1 in np.asarray(labels.bbox_xyxy):
+        x0, y0, x1, y1 = int(x0), int(y0), int(np.ceil(x1)), int(np.ceil(y1))
+        colour = torch.from_numpy(rng.integers(30, 256, 3).astype(np.uint8))[:, None, None]
+        out[:, y0:y1, x0:x1] = colour
+        roof = slice(y0 + (y1 - y0) // 6, y0 + (y1 - y0) // 2)
+        out[:, roof, x0 + (x1 - x0) // 5 : x1 - (x1 - x0) // 5] = colour // 3
+    return out
 
 
 def _labels(rng: np.random.Generator, n: int, width: int, height: int, time_s: float) -> SimpleNamespace:
@@ -109,8 +121,10 @@ def write_dataset(out: Path, frames: int, height: int, width: int, seed: int) ->
         idx = list(range(s * per_shard, min(frames, (s + 1) * per_shard)))
         jpeg, labels = [], []
         for i in idx:
-            jpeg.append(encode_jpeg(_tile_frame(plates, rng, height, width), quality=90).numpy().tobytes())
-            labels.append(_labels(rng, int(rng.integers(1, 12)), width, height, i / 30.0))
+            lab = _labels(rng, int(rng.integers(1, 12)), width, height, i / 30.0)
+            frame = _draw_vehicles(_tile_frame(plates, rng, height, width), lab, rng)
+            jpeg.append(encode_jpeg(frame, quality=90).numpy().tobytes())
+            labels.append(lab)
         names = [f"bench_{i:06d}.jpg" for i in idx]
         table = frames_table(
             capture_id="bench", frame=idx, time_s=[i / 30.0 for i in idx], drone_time_s=[i / 30.0 for i in idx],
