@@ -89,7 +89,7 @@ class MotionDetector:
         roi: tuple[int, int, int, int] | None = None,
         work_px_per_m: float = 8.0,
         k_sigma: float = 6.0,
-        low_ratio: float = 0.5,
+        low_ratio: float = 0.8,
         min_diff: float = 14.0,
         gain_window_m: float = 9.0,
         fine_gain_window_m: float = 4.0,

@@ -100,7 +100,7 @@ class Stabilizer:
         min_ncc: a corner whose patch correlates less than this after matching is dropped.
         refine_passes: re-sample and re-fit rounds of the KLT refinement.
         refine_downscale: integer reduction of plate and frame for the KLT refinement
-            (default 2 for plates over 2600 px, else 1).
+            (default 1: full resolution; 2 is faster and less accurate).
         use_prior: start from the previous frame's homography when it was good.
         ecc_scale: pyramid scale of the ECC refinement.
     """
@@ -151,9 +151,9 @@ class Stabilizer:
         self._plate_kp = np.float32([k.pt for k in kp])
         self._plate_des = des
         # Corners for the sub-pixel step, spread evenly over the road area, on the
-        # plate reduced by an integer factor k (large plates: patch matching stays
-        # far below 0.1 px there, and the frame reduction is cheap).
-        k = int(refine_downscale) if refine_downscale else (2 if max(wp, hp) > 2600 else 1)
+        # plate reduced by an integer factor k (1 by default: on rendered 4K captures
+        # k = 2 measured 0.14 px RMS against 0.03 px at full resolution).
+        k = int(refine_downscale) if refine_downscale else 1
         if k < 1:
             raise ValueError(f"refine_downscale: expected an integer >= 1, got {refine_downscale!r}")
         self._k = k
