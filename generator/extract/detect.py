@@ -4,12 +4,15 @@ Per frame, on a downscaled copy of the plate grid (about ``work_px_per_m`` pixel
 per metre):
 
 1. the frame's illumination is normalised to the background's (:func:`local_gain`);
-2. the colour difference (largest channel) is thresholded with hysteresis at
-   multiples of the noise level, measured robustly on this frame (MAD);
+2. the colour difference (largest channel, two-way 3x3 range distance so that
+   resampling blur at paint edges does not count) is thresholded with hysteresis
+   at multiples of the local noise level (a median over a window wider than any
+   vehicle, so textured ground gets a higher threshold than asphalt);
 3. small closing and hole filling join a vehicle's parts; an opening with a disc a
    little narrower than the narrowest vehicle removes pedestrians, bicycles, thin
    shadows, swaying foliage edges, paint glints and compression noise, and parts of
-   a blob are restored only near what survived;
+   a blob are restored only near what survived; a blob holding two vehicle-sized
+   cores of strong difference (side by side, nose to tail) is cut between them;
 4. connected components are measured in metres through the ground map and kept
    when they could be a vehicle (area, length, width, fill of their oriented box);
 5. a blob whose outline has edges in the background but not in the frame is a

@@ -182,3 +182,22 @@ def test_truncated_stream_stops_cleanly_when_asked(capture, tmp_path):
     assert summary["stopped_early_at_s"] == pytest.approx(reg["time_s"][-1], abs=0.15)
     meta = pq.read_metadata(tmp_path / "out" / REGISTRATION_FILE).metadata
     assert float(meta[b"truebox.stopped_early_at_s"]) == pytest.approx(summary["stopped_early_at_s"])
+
+
+def test_median_background_when_no_plate_is_given(capture, tmp_path):
+    spec_path, truth_H, truth_c = capture
+    doc = json.loads(spec_path.read_text())
+    doc["drone"]["background"] = "median"
+    doc["drone"]["video"] = str(spec_path.parent / "drone.mp4")
+    spec = parse_spec(doc, tmp_path / "capture.json")
+    got = list(iter_detections(spec, progress=False, detector_options={"ghost_frames": 2}))
+    assert len(got) == N and all(d.registration.ok for d in got)
+    # the plate grid is the first frame's: registrations are relative to it
+    H0 = truth_H[0]
+    g = np.stack(np.meshgrid(np.linspace(60, W - 60, 6), np.linspace(40, H - 40, 4)), -1).reshape(-1, 2)
+    for d in got:
+        want = np.linalg.inv(H0) @ truth_H[d.frame.index]
+        err = apply_homography(d.registration.H_plate_from_frame, g) - apply_homography(want, g)
+        assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.3, d.frame.index
+    found = [len(d.blobs) for d in got]
+    assert np.mean(np.array(found) == 2) >= 0.8, found
