@@ -10,9 +10,9 @@ each sample is a few slices of it. Targets use torchvision ``tv_tensors`` so
 ``quads``
     ``BoundingBoxes`` XYXYXYXY ``(n, 8)`` float32, the ground footprint FL FR RR RL
     (not clamped: corners may lie outside the image). ``v2`` treats this format as
-    a rotated *rectangle*: flips, crops, pads and translations move it exactly, but
-    resizing with unequal scales or affine transforms square a general quadrilateral
-    off; :class:`~truebox.loaders.transforms.QuadsFromPoints` restores it from
+    a rotated *rectangle*: its crops, pads, resizes and affine maps square a projected
+    footprint off (only its flip keeps the shape), so end a pipeline with
+    :class:`~truebox.loaders.transforms.QuadsFromPoints`, which restores it from
 ``quad_points``
     ``KeyPoints`` ``(n, 4, 2)`` float32, the same footprint corners, moved exactly by
     every transform.
@@ -150,6 +150,9 @@ class FrameBlock:
     jpeg: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     image_paths: np.ndarray | None = None
     image_dir: Path | None = None
+    scalar_names: tuple[str, ...] = ()
+    scalars: np.ndarray | None = None
+    frame_tensors: dict[str, torch.Tensor] | None = None
 
     @classmethod
     def from_table(
@@ -230,6 +233,10 @@ class FrameBlock:
                 objects = {k: v[keep] for k, v in objects.items()}
                 labels = labels[keep]
 
+        # the float scalar fields side by side, so a sample takes them with one copy
+        scalar_names = tuple(k for k, v in objects.items() if k not in _SPECIAL and v.ndim == 1 and v.dtype == np.float32)
+        scalars = np.stack([objects[k] for k in scalar_names], axis=1) if scalar_names else None
+
         jpeg = image_paths = None
         if F.IMAGE in names:
             img = dict(_object_struct_fields(table.column(F.IMAGE).combine_chunks()))
@@ -240,6 +247,7 @@ class FrameBlock:
         return cls(
             source=source, num_rows=n, columns=columns, camera=camera, obj_offsets=offsets,
             objects=objects, labels=labels, jpeg=jpeg, image_paths=image_paths, image_dir=image_dir,
+            scalar_names=scalar_names, scalars=scalars, frame_tensors=_frame_tensors(columns, camera),
         )  # fmt: skip
 
     # -- per row ------------------------------------------------------------------
@@ -304,12 +312,15 @@ class FrameBlock:
             out[CUBOIDS] = tv_tensors.KeyPoints(torch.from_numpy(objects[F.OBJ_CUBOID_PX][lo:hi].copy()), canvas_size=canvas)
         out[LABELS] = torch.from_numpy(self.labels[lo:hi].copy())
         out[TRACK_IDS] = torch.from_numpy(objects[F.OBJ_TRACK_ID][lo:hi].copy())
+        if self.scalar_names:
+            rows = torch.from_numpy(self.scalars[lo:hi].T.copy())  # (k, n): each field a contiguous row
+            for j, name in enumerate(self.scalar_names):
+                out[name] = rows[j]
         for name, arr in objects.items():
-            if name not in _SPECIAL:
+            if name not in _SPECIAL and name not in self.scalar_names:
                 out[name] = torch.from_numpy(arr[lo:hi].copy())
-        for name in (F.FRAME, F.TIME_S, F.DRONE_TIME_S):
-            if name in self.columns:
-                out[name] = torch.tensor(self.columns[name][r])
+        for name, col in self.frame_tensors.items():
+            out[name] = col[r].clone()
         if F.CAPTURE_ID in self.columns:
             out[F.CAPTURE_ID] = self.columns[F.CAPTURE_ID][r]
         if self.camera:
@@ -319,8 +330,6 @@ class FrameBlock:
             out["camera_R"] = torch.from_numpy(cam["R"][r].copy())
             out["camera_t"] = torch.from_numpy(cam["t"][r].copy())
             out["camera_distortion"] = torch.from_numpy(cam["distortion"][d_off[r] : d_off[r + 1]].copy())
-            if "fisheye" in cam:
-                out["camera_fisheye"] = torch.tensor(bool(cam["fisheye"][r]))
         return out
 
     def num_objects(self, r: int) -> int:
@@ -328,6 +337,17 @@ class FrameBlock:
 
 
 FRAME_KEYS = (F.FRAME, F.TIME_S, F.DRONE_TIME_S, F.CAPTURE_ID)
+
+
+def _frame_tensors(columns: dict[str, np.ndarray], camera: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """Per-frame scalars as whole-block tensors (indexing one is far cheaper than ``torch.tensor``)."""
+    out = {}
+    for name in (F.FRAME, F.TIME_S, F.DRONE_TIME_S):
+        if name in columns and columns[name].dtype != object:
+            out[name] = torch.from_numpy(np.array(columns[name]))
+    if "fisheye" in camera:
+        out["camera_fisheye"] = torch.from_numpy(np.array(camera["fisheye"], dtype=bool))
+    return out
 CAMERA_PREFIX = "camera_"
 
 

@@ -1,10 +1,16 @@
 """Transforms that know the per-object fields of a truebox target.
 
-``torchvision.transforms.v2`` already moves ``boxes``, ``quads`` and ``cuboids``
-with the image (they are tv_tensors). These add what it cannot know:
-dropping an object drops it from every per-object field, and a mirror image
-mirrors the corner order (the front-left corner of a mirrored vehicle is the
-mirror of its front-right).
+``torchvision.transforms.v2`` already moves ``boxes``, ``quads``, ``quad_points``
+and ``cuboids`` with the image (they are tv_tensors). These add what it cannot
+know: dropping an object drops it from every per-object field
+(:class:`SanitizeObjects`), a projected footprint is a general quadrilateral, not
+the rotated rectangle v2 assumes for XYXYXYXY (:class:`QuadsFromPoints`), and a
+mirror image mirrors the corner order (:class:`RandomHorizontalFlip`).
+
+A typical pipeline::
+
+    v2.Compose([RandomHorizontalFlip(), v2.RandomIoUCrop(), v2.Resize(640),
+                SanitizeObjects(), QuadsFromPoints(), v2.ToDtype(torch.float32, scale=True)])
 """
 
 from __future__ import annotations
