@@ -150,7 +150,10 @@ def track_frames(
     return _assemble(store, fitter, plate_size, min_rows, min_confidence)
 
 
-def _assemble(store: _Rows, fitter: OrientedBoxFitter, plate_size: tuple[int, int], min_rows: int, min_confidence: float) -> PlateTracks:
+def _assemble(
+    store: _Rows, fitter: OrientedBoxFitter, plate_size: tuple[int, int], min_rows: int, min_confidence: float,
+    min_travel_px: float = 3.0,
+) -> PlateTracks:
     cols: dict[str, list] = {k: [] for k in ("frame", "time", "center", "angle", "L", "W", "score", "trunc", "occ", "id", "front")}
     tracks = []
     for tid, rows in store.rows.items():
@@ -168,6 +171,14 @@ def _assemble(store: _Rows, fitter: OrientedBoxFitter, plate_size: tuple[int, in
         body = fitter.body_of(tid, _axis_from_motion(rows, templated))
         coarse_l = np.array([r[4] for r in rows])
         coarse_w = np.array([r[5] for r in rows])
+        turn = 0.0
+        if not store.front_known.get(tid, False):
+            # never moved far enough to decide online: decide on the whole track's displacement
+            c0, c1 = np.asarray(rows[0][2]), np.asarray(rows[-1][2])
+            moved = c1 - c0
+            if np.linalg.norm(moved) >= min_travel_px and moved @ [np.cos(rows[-1][3]), np.sin(rows[-1][3])] < 0:
+                turn = np.pi
+            store.front_known[tid] = bool(np.linalg.norm(moved) >= min_travel_px)
         if body is not None and body.frames > 0:
             offset, dtheta, L, W = body.offset_px, body.angle_rad, body.length_px, body.width_px
         else:
@@ -175,23 +186,27 @@ def _assemble(store: _Rows, fitter: OrientedBoxFitter, plate_size: tuple[int, in
             pick = full if full.any() else np.ones(len(rows), bool)
             offset, dtheta = np.zeros(2), 0.0
             L, W = float(np.median(coarse_l[pick])), float(np.median(coarse_w[pick]))
-        angles = np.array([r[3] for r in rows])
+        angles = np.array([r[3] for r in rows]) + turn
         times = np.array([r[1] for r in rows])
+        if turn:
+            offset = -np.asarray(offset)  # the same body seen from a template frame turned around
         for r, tpl in zip(rows, templated):
-            c, a = np.asarray(r[2], dtype=np.float64), float(r[3])
+            c, a = np.asarray(r[2], dtype=np.float64), float(r[3]) + turn
             if tpl:
                 ca, sa = np.cos(a), np.sin(a)
                 c = c + np.array([ca * offset[0] - sa * offset[1], sa * offset[0] + ca * offset[1]])
                 a = a + dtheta
-            elif r[7]:
-                # a sliver at the edge has no reliable axis: take the nearest aligned row's
+            else:
+                # a blob's rectangle (a sliver at the edge, a shadowed first sight) has no reliable
+                # axis: take the nearest aligned row's
                 if templated.any():
                     near = np.flatnonzero(templated)[np.argmin(np.abs(times[templated] - r[1]))]
                     a_new = angles[near] + dtheta
                     a_new = a + float(np.angle(np.exp(1j * (a_new - a))))
                 else:
                     a_new = a
-                c = _anchor_truncated(c, a, r[4], r[5], a_new, L, plate_size)
+                if r[7]:
+                    c = _anchor_truncated(c, a, r[4], r[5], a_new, L, plate_size)
                 a = a_new
             cols["frame"].append(r[0])
             cols["time"].append(r[1])
