@@ -31,6 +31,7 @@ from torch.utils.data import Dataset, IterableDataset, Sampler, get_worker_info
 from truebox.loaders.frames import REQUIRED_COLUMNS, FrameBlock, ObjectFilter, columns_for
 from truebox.loaders.shards import SHARD_NAME, ShardIndex, ShardReader, resolve_shards
 from truebox.schemas import coco as C
+from truebox.schemas import frames as F
 
 Source = str | os.PathLike | Sequence[str | os.PathLike]
 
@@ -65,7 +66,7 @@ class _FrameSource:
         self.decode = decode and images
         if transforms is not None and not self.decode:
             raise ValueError("transforms need decoded images: use decode=True and images=True")
-        if images and "image" not in self.index.schema.names:
+        if images and F.IMAGE not in self.index.schema.names:
             raise ValueError(f"{paths[0]}: the shard has no image column (use images=False for labels only)")
         self.transforms = transforms
         self.object_filter = object_filter

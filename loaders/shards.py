@@ -83,7 +83,7 @@ class ShardIndex:
         rg_index: ``(g,)`` int64 index of the row group within its shard.
         rg_rows: ``(g,)`` int64 rows in every row group.
         rg_start: ``(g + 1,)`` int64 global row of the first row of every row group; last = total.
-        schema: Arrow schema of the first shard (all shards are checked to match its columns).
+        schema: Arrow schema of the first shard (every shard is checked for the required columns).
     """
 
     paths: tuple[Path, ...]
