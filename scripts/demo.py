@@ -103,13 +103,7 @@ def main() -> None:
     timings["report"] = time.perf_counter() - t
 
     t = _step("4/6 calibrate the roadside camera and draw the labels on its video")
-    _run(["calibrate", str(spec), "--out", str(calib)])
-    from truebox.generator.roadside import calibrate as fit_calibration
-    from truebox.generator.roadside.overlay import write_overlay
-    from truebox.generator.spec import load_spec
-
-    loaded = load_spec(spec)
-    write_overlay(loaded, fit_calibration(loaded), pq.read_table(extract / "tracks.parquet"), calib / "roadside_overlay.mp4")
+    _run(["calibrate", str(spec), "--out", str(calib), "--overlay", str(extract / "tracks.parquet")])
     timings["calibrate"] = time.perf_counter() - t
 
     t = _step("5/6 generate the dataset and validate it")
@@ -131,7 +125,7 @@ def main() -> None:
         ("tracks", extract / "tracks.parquet"),
         ("figures and summary", extract / "report"),
         ("calibration (Fig. 8 analog)", calib),
-        ("roadside overlay video", calib / "roadside_overlay.mp4"),
+        ("roadside overlay video", calib / "overlay.mp4"),
         ("dataset (shards, COCO, manifest)", dataset),
         ("evaluation report", evaluation / "report.md"),
     ]
