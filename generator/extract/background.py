@@ -19,7 +19,7 @@ import numpy as np
 from truebox.generator.extract.stabilize import valid_mask_for, warp_to_plate
 from truebox.generator.extract.types import Frame, Registration
 
-__all__ = ["BackgroundModel", "local_gain", "neutral_fill"]
+__all__ = ["BackgroundModel", "local_gain", "neutral_fill", "nearest_fill"]
 
 
 @dataclass(frozen=True)
@@ -128,7 +128,7 @@ def local_gain(
     Args:
         frame: ``(h, w, 3)`` float32 or uint8 frame on the plate grid (any scale).
         background: ``(h, w, 3)`` same grid.
-        valid: ``(h, w)`` bool, pixels to trust; the others do not move the medians.
+        valid: ``(h, w)`` bool, pixels to trust; the others take their nearest trusted value.
         window_px: median window side, pixels of this grid.
         fine_window_px: optional second, smaller window.
 
@@ -141,7 +141,7 @@ def local_gain(
         raise ValueError(f"frame and background: expected equal (h, w, 3) shapes, got {f.shape} and {b.shape}")
     lr = np.log((f + 8.0) / (b + 8.0))
     code = np.clip(128.0 + 64.0 * lr, 0, 255).astype(np.uint8)
-    neutral_fill(code, valid)
+    nearest_fill(code, valid)
     med = _median(code, window_px)
     if fine_window_px:
         off = np.abs(code.astype(np.int16) - med.astype(np.int16)).max(axis=2) > 10  # > ~15 % off the coarse gain
@@ -161,6 +161,22 @@ def neutral_fill(code: np.ndarray, valid: np.ndarray) -> None:
     if bad.any():
         yy, xx = np.nonzero(bad)
         code[yy, xx] = np.where((yy + xx) % 2 == 0, 0, 255).astype(np.uint8)[:, None] if code.ndim == 3 else np.where((yy + xx) % 2 == 0, 0, 255)
+
+
+def nearest_fill(img: np.ndarray, valid: np.ndarray) -> None:
+    """Give every unknown pixel the value of its nearest known pixel, in place.
+
+    Near the edge of a frame's coverage a window median then follows the trend at
+    the edge (vignetting, a shadow reaching the border) instead of the interior's.
+    """
+    bad = ~valid
+    if not bad.any() or not valid.any():
+        return
+    _, lab = cv2.distanceTransformWithLabels(bad.astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
+    known = np.flatnonzero(valid.ravel())  # DIST_LABEL_PIXEL numbers the known pixels in raster order
+    src = known[lab[bad] - 1]
+    flat = img.reshape(-1, *img.shape[2:])
+    flat[np.flatnonzero(bad.ravel())] = flat[src]
 
 
 def _median(code: np.ndarray, window_px: int) -> np.ndarray:

@@ -62,3 +62,15 @@ def test_local_gain_follows_a_cloud_shadow_and_ignores_a_vehicle():
     assert np.allclose(g[:, : W // 2 - 35], 1.0, atol=0.05)
     assert np.allclose(g[:, W // 2 + 35 :], 0.6, atol=0.05)
     assert np.allclose(g[90:104, 60:100], 1.0, atol=0.08)  # the car did not move the median
+
+
+def test_local_gain_follows_vignetting_up_to_the_edge_of_coverage():
+    road = _road().astype(np.float32)
+    xx = np.arange(W, dtype=np.float32)[None, :]
+    gain_true = np.broadcast_to(1.0 - 0.5 * (xx / W) ** 2, (H, W))  # darker towards the right
+    frame = road * gain_true[..., None]
+    valid = np.zeros((H, W), bool)
+    valid[:, : W - 40] = True  # the frame does not cover the last 40 columns
+    g = local_gain(frame, road, valid, window_px=61)
+    edge = slice(W - 60, W - 40)
+    assert np.allclose(g[20:-20, edge, 0], gain_true[20:-20, edge], atol=0.04)
