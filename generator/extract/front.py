@@ -316,7 +316,7 @@ def iter_detections(
         else:
             background = median_background(video, fps=spec.fps, stabilizer_options=stabilizer_options)
     else:
-        check_plate_size(background.size, src.size, "(given background)", str(video))
+        check_plate_size(background.size, src.size, str(spec.drone.background or "(median background)"), str(video))
     plate_size = background.size
     stab = Stabilizer(background.image, roi=spec.drone.roi, **(stabilizer_options or {}))
     det = MotionDetector(background, spec.ground.ground_map(), spec.vehicles.classes, roi=spec.drone.roi, **(detector_options or {}))
