@@ -32,7 +32,7 @@ import numpy as np
 from truebox.generator.geometry import box_corners
 from truebox.schemas import coco as C
 
-CLASSES = ("car", "truck", "bus")
+CLASSES = ("car", "truck", "bus", "van")  # the renderer below draws the first three
 # class -> (length, width, height) mean and spread, metres
 SIZES = {"car": ((4.5, 1.8, 1.5), (0.4, 0.1, 0.1)), "truck": ((7.5, 2.4, 3.2), (1.5, 0.15, 0.3)), "bus": ((11.5, 2.55, 3.1), (1.0, 0.05, 0.1))}
 INPUT_HW = (192, 320)
@@ -280,88 +280,144 @@ def make_targets(boxes: np.ndarray, classes: np.ndarray, grid_hw: tuple[int, int
     return heat, box_t, weight
 
 
-def _load_training_set(args, rng):
-    from truebox.generator.evaluation.adapters import letterbox
+def _annotated_frames(root: str, split: str, n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Up to ``n`` frames of a truebox dataset split, evenly spaced over its images (all when ``n`` is 0).
 
-    import cv2
+    Returns:
+        ``(image (H, W, 3) uint8 RGB, boxes (K, 4) xyxy pixels, classes (K,) indices into CLASSES)`` per
+        frame; annotations of categories the model has no class for are dropped.
+    """
+    from truebox.generator.evaluation.api import EvalSplit
 
-    if args.dataset:
-        from truebox.generator.evaluation.api import EvalSplit
+    split_data = EvalSplit.from_dir(root, split)
+    names = {c["id"]: c["name"] for c in split_data.coco["categories"]}
+    anns_of: dict[int, list] = {}
+    for a in split_data.coco["annotations"]:
+        anns_of.setdefault(a["image_id"], []).append(a)
+    images = split_data.coco["images"]
+    if not images:
+        raise ValueError(f"{root}: split {split!r} has no images")
+    if n and n < len(images):
+        images = [images[int(i)] for i in np.linspace(0, len(images) - 1, n).round()]
+    frames = []
+    for im in images:
+        keep = [a for a in anns_of.get(im["id"], []) if names[a["category_id"]] in CLASSES]
+        b = np.array([[a["bbox"][0], a["bbox"][1], a["bbox"][0] + a["bbox"][2], a["bbox"][1] + a["bbox"][3]] for a in keep], np.float64)
+        c = np.array([CLASSES.index(names[a["category_id"]]) for a in keep], np.int64)
+        frames.append((split_data.load_image(im), b.reshape(-1, 4), c))
+    return frames
 
-        split = EvalSplit.from_dir(args.dataset, args.train_split)
-        frames = []
-        anns_of: dict[int, list] = {}
-        for a in split.coco["annotations"]:
-            anns_of.setdefault(a["image_id"], []).append(a)
-        names = {c["id"]: c["name"] for c in split.coco["categories"]}
-        for im in split.coco["images"][: args.images]:
-            img = split.load_image(im)
-            labs = []
-            for a in anns_of.get(im["id"], []):
-                n = names[a["category_id"]]
-                if n in CLASSES:
-                    x, y, bw, bh = a["bbox"]
-                    labs.append({"class": n, "bbox_xyxy": [x, y, x + bw, y + bh]})
-            frames.append((img, labs))
-    else:
-        frames = [render_frame(rng) for _ in range(args.images)]
-    xs, heats, boxes, weights = [], [], [], []
-    grid = (INPUT_HW[0] // STRIDE, INPUT_HW[1] // STRIDE)
-    for img, labs in frames:
-        canvas, lb = letterbox(img, INPUT_HW)
-        b = np.array([lab["bbox_xyxy"] for lab in labs], np.float64).reshape(-1, 4) * lb.scale
-        b[:, [0, 2]] += lb.pad_x
-        b[:, [1, 3]] += lb.pad_y
-        c = np.array([CLASSES.index(lab["class"]) for lab in labs], int)
-        for flip in (False, True):
-            x = canvas[:, ::-1] if flip else canvas
-            bb = b.copy()
-            if flip:
-                bb[:, [0, 2]] = INPUT_HW[1] - b[:, [2, 0]]
-            h_, bt, wt = make_targets(bb, c, grid, len(CLASSES))
-            xs.append(np.ascontiguousarray(x.transpose(2, 0, 1)))
-            heats.append(h_)
+
+def _rendered_frames(rng: np.random.Generator, n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``n`` frames of ``render_frame`` in the layout of ``_annotated_frames``."""
+    out = []
+    for _ in range(n):
+        img, labs = render_frame(rng)
+        b = np.array([lab["bbox_xyxy"] for lab in labs], np.float64).reshape(-1, 4)
+        c = np.array([CLASSES.index(lab["class"]) for lab in labs], np.int64)
+        out.append((img, b, c))
+    return out
+
+
+class TrainingSet:
+    """Frames letterboxed once to ``ZOOM_MAX`` times the input size; ``sample`` draws augmented batches.
+
+    Augmentation: a random crop of the letterboxed frame (zoom in by up to ``ZOOM_MAX``,
+    with probability ``p_zoom``), horizontal flip, per-channel gain. Boxes whose crop
+    keeps less than 40 % of their area are dropped.
+    """
+
+    ZOOM_MAX = 2
+
+    def __init__(self, frames, p_zoom: float = 0.5):
+        from truebox.generator.evaluation.adapters import letterbox
+
+        big = (INPUT_HW[0] * self.ZOOM_MAX, INPUT_HW[1] * self.ZOOM_MAX)
+        self.images, self.boxes, self.classes = [], [], []
+        for img, b, c in frames:
+            canvas, lb = letterbox(img, big)
+            bb = b * lb.scale
+            bb[:, [0, 2]] += lb.pad_x
+            bb[:, [1, 3]] += lb.pad_y
+            self.images.append(canvas)
+            self.boxes.append(bb)
+            self.classes.append(c)
+        self.p_zoom = p_zoom
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def sample(self, rng: np.random.Generator, batch: int):
+        """``(B, 3, h, w)`` uint8 images, heatmaps ``(B, C, gh, gw)``, box targets ``(B, 4, gh, gw)``, weights ``(B, gh, gw)``."""
+        import cv2
+
+        h, w = INPUT_HW
+        grid = (h // STRIDE, w // STRIDE)
+        xs, heats, boxes, weights = [], [], [], []
+        for k in rng.integers(0, len(self.images), batch):
+            img, b, c = self.images[k], self.boxes[k], self.classes[k]
+            zoom = rng.uniform(1.0, self.ZOOM_MAX) if rng.random() < self.p_zoom else 1.0
+            ch, cw = int(round(img.shape[0] / zoom)), int(round(img.shape[1] / zoom))
+            y0 = int(rng.integers(0, img.shape[0] - ch + 1))
+            x0 = int(rng.integers(0, img.shape[1] - cw + 1))
+            crop = cv2.resize(img[y0 : y0 + ch, x0 : x0 + cw], (w, h), interpolation=cv2.INTER_AREA)
+            s = w / cw
+            bb = (b - [x0, y0, x0, y0]) * s
+            clipped = np.clip(bb, 0, [w, h, w, h])
+            area = np.prod(np.maximum(bb[:, 2:] - bb[:, :2], 1e-9), axis=1)
+            kept = np.prod(np.maximum(clipped[:, 2:] - clipped[:, :2], 0), axis=1) / area
+            sel = (kept >= 0.4) & (clipped[:, 2] - clipped[:, 0] >= 1) & (clipped[:, 3] - clipped[:, 1] >= 1)
+            bb, cc = clipped[sel], c[sel]
+            if rng.random() < 0.5:
+                crop = crop[:, ::-1]
+                bb = np.stack([w - bb[:, 2], bb[:, 1], w - bb[:, 0], bb[:, 3]], 1)
+            gain = rng.uniform(0.75, 1.25) * rng.uniform(0.9, 1.1, 3)
+            crop = np.clip(crop * gain, 0, 255).astype(np.uint8)
+            ht, bt, wt = make_targets(bb, cc, grid, len(CLASSES))
+            xs.append(np.ascontiguousarray(crop.transpose(2, 0, 1)))
+            heats.append(ht)
             boxes.append(bt)
             weights.append(wt)
-    return np.stack(xs), np.stack(heats), np.stack(boxes), np.stack(weights)
+        return np.stack(xs), np.stack(heats), np.stack(boxes), np.stack(weights)
+
+
+def _load_training_set(args, rng) -> TrainingSet:
+    frames = []
+    for root in args.dataset or []:
+        frames += _annotated_frames(root, args.train_split, args.images)
+    frames += _rendered_frames(rng, args.rendered if args.dataset else (args.rendered or args.images))
+    return TrainingSet(frames)
 
 
 def train(args) -> None:
     import torch
-    from torch.nn import functional as F
 
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
-    X, HEAT, BOX, W = _load_training_set(args, rng)
-    print(f"training set: {X.shape[0]} images (with flips), built in {time.perf_counter() - t0:.1f} s")
-    X_t = torch.from_numpy(X)
-    HEAT_t, BOX_t, W_t = torch.from_numpy(HEAT), torch.from_numpy(BOX), torch.from_numpy(W)
+    data = _load_training_set(args, rng)
+    n_boxes = sum(len(b) for b in data.boxes)
+    print(f"training set: {len(data)} frames, {n_boxes} boxes, built in {time.perf_counter() - t0:.1f} s")
     model = build_model()
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     steps = args.steps
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=steps, pct_start=0.15)
-    gh, gw = HEAT.shape[-2:]
+    gh, gw = INPUT_HW[0] // STRIDE, INPUT_HW[1] // STRIDE
     gy, gx = torch.meshgrid(torch.arange(gh, dtype=torch.float32), torch.arange(gw, dtype=torch.float32), indexing="ij")
     cx, cy = (gx + 0.5) * STRIDE, (gy + 0.5) * STRIDE
-    gen = torch.Generator().manual_seed(args.seed)
     model.train()
     t0 = time.perf_counter()
     for step in range(steps):
-        idx = torch.randint(0, X_t.shape[0], (args.batch,), generator=gen)
-        x = X_t[idx].float() / 255.0
-        x = x * (0.8 + 0.4 * torch.rand(x.shape[0], 1, 1, 1, generator=gen))  # brightness jitter
+        xb, heat, tgt, w = (torch.from_numpy(a) for a in data.sample(rng, args.batch))
+        x = xb.float() / 255.0
         logits, ltrb = model.raw(x)
-        heat = HEAT_t[idx]
         p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
         pos = heat.eq(1.0).float()
         neg_w = (1 - heat) ** 4
         focal = -(pos * (1 - p) ** 2 * torch.log(p) + (1 - pos) * neg_w * p**2 * torch.log(1 - p)).sum()
         n_pos = pos.sum().clamp(min=1.0)
         pred = torch.stack([cx - ltrb[:, 0], cy - ltrb[:, 1], cx + ltrb[:, 2], cy + ltrb[:, 3]], 1)
-        tgt = BOX_t[idx]
-        w = W_t[idx]
         giou = _giou(pred, tgt)
         box_loss = ((1 - giou) * w).sum() / w.sum().clamp(min=1.0)
         loss = focal / n_pos + 2.0 * box_loss
@@ -373,8 +429,8 @@ def train(args) -> None:
             model.eval()
             export(model, Path(args.out))
             model.train()
-        if step % 100 == 0 or step == steps - 1:
-            print(f"step {step:5d}  loss {loss.item():.3f}  focal {focal.item() / n_pos.item():.3f}  giou {box_loss.item():.3f}  {time.perf_counter() - t0:.0f} s")
+        if step % 50 == 0 or step == steps - 1:
+            print(f"step {step:5d}  loss {loss.item():.3f}  focal {focal.item() / n_pos.item():.3f}  giou {box_loss.item():.3f}  {time.perf_counter() - t0:.0f} s", flush=True)
     model.eval()
     export(model, Path(args.out))
 
@@ -423,27 +479,35 @@ def export(model, path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="generator/evaluation/assets/tiny_detector.onnx")
-    ap.add_argument("--dataset", default=None, help="train on this truebox dataset folder instead of rendered frames")
+    ap.add_argument("--dataset", action="append", default=None, help="train on this truebox dataset folder (repeatable)")
     ap.add_argument("--train-split", default="train")
-    ap.add_argument("--images", type=int, default=1000, help="training frames (doubled by flips)")
+    ap.add_argument("--images", type=int, default=0, help="frames per --dataset, evenly spaced (0: all); rendered frames without --dataset (default 1000)")
+    ap.add_argument("--rendered", type=int, default=0, help="rendered frames added to the --dataset frames")
     ap.add_argument("--steps", type=int, default=800)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=4e-3)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--export-every", type=int, default=0, help="also export every this many steps (0: only at the end)")
-    ap.add_argument("--eval-images", type=int, default=200, help="rendered held-out frames scored after training (0: none)")
+    ap.add_argument("--eval-dataset", action="append", default=[], help="truebox dataset folder scored after training (repeatable)")
+    ap.add_argument("--eval-split", default="test")
+    ap.add_argument("--eval-images", type=int, default=0, help="rendered held-out frames scored after training (0: none)")
     ap.add_argument("--write-dataset", default=None, help="only write a rendered dataset folder (train/test splits) here")
     args = ap.parse_args(argv)
     if args.write_dataset:
-        write_dataset(Path(args.write_dataset), {"train": args.images, "test": args.eval_images}, args.seed)
+        write_dataset(Path(args.write_dataset), {"train": args.images or 1000, "test": args.eval_images or 200}, args.seed)
         print(f"wrote {args.write_dataset}")
         return 0
+    if not args.dataset and not args.images:
+        args.images = 1000
     train(args)
+    from truebox.generator.evaluation import evaluate
+
+    for root in args.eval_dataset:
+        rep = evaluate(args.out, root, split=args.eval_split, progress=False)
+        print(f"{root} ({args.eval_split}):", {k: round(v, 4) for k, v in rep.coco.items()})
     if args.eval_images:
         import tempfile
-
-        from truebox.generator.evaluation import evaluate
 
         with tempfile.TemporaryDirectory() as d:
             write_dataset(Path(d), {"test": args.eval_images}, args.seed + 1000)
