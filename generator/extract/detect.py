@@ -81,6 +81,10 @@ class MotionDetector:
         ghost_ratio: a blob is a ghost when the mean edge strength along its
             outline in the frame is below this fraction of that in the background.
         ghost_frames: consecutive ghost sightings before the ghost is absorbed.
+        min_aspect: smallest length / width of a blob not cut by the frame edge (1: off;
+            1.2 removed square groups of people on a replay but cost recall on rendered turns).
+        require_core: a blob not cut by the frame edge must hold a vehicle-sized core
+            of strong difference (above the seed threshold after a 0.4 m opening).
     """
 
     def __init__(
@@ -103,6 +107,8 @@ class MotionDetector:
         size_fraction: float = 0.6,
         ghost_ratio: float = 0.6,
         ghost_frames: int = 3,
+        min_aspect: float = 1.0,
+        require_core: bool = True,
     ):
         if not classes:
             raise ValueError("classes: expected at least one vehicle class")
@@ -132,6 +138,9 @@ class MotionDetector:
         self.size_fraction = float(size_fraction)
         self.ghost_ratio = float(ghost_ratio)
         self.ghost_frames = int(ghost_frames)
+        self.min_aspect = float(min_aspect)
+        self.require_core = bool(require_core)
+        self._cores = np.zeros((self.work_size[1], self.work_size[0]), bool)
         self._close = _disc(0.2 * work_px_per_m)
         self._core = _disc(core_fraction * self.min_width_m * work_px_per_m)
         self._core_r = int(np.ceil(core_fraction * self.min_width_m * work_px_per_m / 2.0)) + 1
@@ -278,7 +287,8 @@ class MotionDetector:
         """
         strong = cv2.morphologyEx(((diff > hi) & (fg > 0)).astype(np.uint8), cv2.MORPH_OPEN, self._strong_open)
         n, lab, stats, _ = cv2.connectedComponentsWithStats(strong, connectivity=4)
-        if n <= 2:
+        self._cores = np.zeros(fg.shape, bool)
+        if n <= 1:
             return fg
         min_len = self.size_fraction * self.min_length_m / self._work_m_per_px
         min_wid = self.size_fraction * self.min_width_m / self._work_m_per_px
@@ -290,9 +300,10 @@ class MotionDetector:
             ys, xs = np.nonzero(lab[y : y + h, x : x + w] == i)
             (_, _), (rw, rh), _ = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
             markers[i] = max(rw, rh) + 1 >= min_len and min(rw, rh) + 1 >= min_wid
+        seeds = markers[lab]
+        self._cores = seeds
         if markers.sum() < 2:
             return fg
-        seeds = markers[lab]
         nb, blob, bstats, _ = cv2.connectedComponentsWithStats(fg, connectivity=4)
         pairs = np.unique(blob[seeds].astype(np.int64) * n + lab[seeds])
         count = np.bincount(pairs // n, minlength=nb)
@@ -345,6 +356,10 @@ class MotionDetector:
                 continue
             if fill < self.min_fill:
                 continue
+            if not touches and length_m < self.min_aspect * width_m:  # vehicles are longer than wide; groups of people are not
+                continue
+            if self.require_core and not touches and not self._cores[y : y + h, x : x + w][crop].any():
+                continue  # no vehicle-sized core of strong difference: a halo (a pedestrian's trail), not a body
             if self._is_ghost(fn, bg, lab, i, (x, y, w, h)):
                 ghosts.append(lab == i)
                 continue
