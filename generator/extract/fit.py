@@ -144,6 +144,8 @@ class _Template:
         self.fg_sum = np.zeros(chip.shape, np.float64)
         self.cand_sum = np.zeros(chip.shape, np.float64)
         self.ratio_sum = np.zeros(chip.shape, np.float64)
+        # per-pixel sums of the frame (i) and the background (b) under the template, for their correlation in time
+        self.follow = np.zeros((5,) + chip.shape, np.float64)  # sum i, sum b, sum i*i, sum b*b, sum i*b
         self.fg_count = 0
         self.seen = 0
         self.flipped = False
@@ -179,6 +181,7 @@ class _Template:
         self.fg_sum = self.fg_sum[::-1, ::-1].copy()
         self.cand_sum = self.cand_sum[::-1, ::-1].copy()
         self.ratio_sum = self.ratio_sum[::-1, ::-1].copy()
+        self.follow = self.follow[:, ::-1, ::-1].copy()
         self.flipped = not self.flipped
         self._build()
 
@@ -223,6 +226,10 @@ class OrientedBoxFitter:
         max_length_px, max_width_px: the largest vehicle; touching blobs whose union still
             fits it, and fills its rectangle, are one vehicle the detector cut in pieces
             (0: never merge). ``blob_index`` then refers to the merged blobs.
+        min_ground_std, min_ground_corr: a template pixel whose brightness correlates in time
+            (at least ``min_ground_corr``) with the background plate under it, where that
+            background varied by at least ``min_ground_std`` grey levels, is ground or
+            shadow, not body (see :func:`_follows_ground`).
         stable_area: relative blob-area change between two frames below which a
             new track is taken as fully in view and its template is cut.
     """
@@ -256,6 +263,8 @@ class OrientedBoxFitter:
         min_width_px: float = 0.0,
         max_length_px: float = 0.0,
         max_width_px: float = 0.0,
+        min_ground_std: float = 4.0,
+        min_ground_corr: float = 0.7,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -283,6 +292,8 @@ class OrientedBoxFitter:
         self.min_width_px = float(min_width_px)
         self.max_length_px = float(max_length_px)
         self.max_width_px = float(max_width_px)
+        self.min_ground_std = float(min_ground_std)
+        self.min_ground_corr = float(min_ground_corr)
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
         self._last_area: dict[int, float] = {}
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
@@ -603,6 +614,11 @@ class OrientedBoxFitter:
         fg, cand, ratio = self._foreground_in(blobs, bi, A, (tpl.h, tpl.w), gray, bg)
         tpl.fg_sum += fg
         tpl.fg_count += 1
+        if bg is not None:
+            flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+            im = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+            bk = cv2.warpAffine(bg, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+            tpl.follow += np.stack([im, bk, im * im, bk * bk, im * bk])
         if cand is not None:
             tpl.cand_sum += cand
             tpl.ratio_sum += np.where(cand, ratio, 0.0)
@@ -619,10 +635,37 @@ class OrientedBoxFitter:
             # penumbra pixels are lighter than the umbra: the band reaches further up than down
             shadow = often & (mean_ratio >= k - self.shadow_band) & (mean_ratio <= k + 2.0 * self.shadow_band)
             coverage = np.where(shadow, 0.0, coverage)
+        coverage = np.where(_follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr), 0.0, coverage)
         body = body_from_coverage(coverage, angle_rad, tpl.chip)
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
+
+
+def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -> np.ndarray:
+    """Template pixels whose brightness follows the ground passing under them: ground or cast shadow, not body.
+
+    A moving vehicle carries its body's appearance along (constant in the template
+    frame) while the ground slides under it; a cast shadow only scales that ground
+    (``image = k * background``), so its pixels correlate in time with the background
+    plate under them. Only pixels whose background varied by at least ``min_std``
+    grey levels over the frames can tell (a standing vehicle, a flat road: none).
+
+    Args:
+        sums: ``(5, h, w)`` per-pixel sums over ``n`` frames of image, background,
+            image², background², image·background.
+        n: number of frames summed.
+    Returns:
+        ``(h, w)`` bool.
+    """
+    if n < 5:
+        return np.zeros(sums.shape[1:], bool)
+    si, sb, sii, sbb, sib = sums / n
+    var_i = np.maximum(sii - si * si, 0.0)
+    var_b = np.maximum(sbb - sb * sb, 0.0)
+    cov = sib - si * sb
+    corr = cov / np.sqrt(var_i * var_b + 1e-9)
+    return (var_b >= min_std**2) & (corr >= min_corr)
 
 
 def body_from_coverage(
