@@ -227,9 +227,9 @@ class OrientedBoxFitter:
             fits it, and fills its rectangle, are one vehicle the detector cut in pieces
             (0: never merge). ``blob_index`` then refers to the merged blobs.
         min_ground_std, min_ground_corr: a template pixel whose brightness correlates in time
-            (at least ``min_ground_corr``) with the background plate under it, where that
-            background varied by at least ``min_ground_std`` grey levels, is ground or
-            shadow, not body (see :func:`_follows_ground`).
+            (at least ``min_ground_corr``, and as a scaled copy of it) with the background plate
+            under it, where that background varied by at least ``min_ground_std`` grey levels,
+            is ground or shadow, not body (see :func:`_follows_ground`).
         stable_area: relative blob-area change between two frames below which a
             new track is taken as fully in view and its template is cut.
     """
@@ -263,8 +263,8 @@ class OrientedBoxFitter:
         min_width_px: float = 0.0,
         max_length_px: float = 0.0,
         max_width_px: float = 0.0,
-        min_ground_std: float = 4.0,
-        min_ground_corr: float = 0.7,
+        min_ground_std: float = 2.0,
+        min_ground_corr: float = 0.5,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -650,6 +650,11 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
     (``image = k * background``), so its pixels correlate in time with the background
     plate under them. Only pixels whose background varied by at least ``min_std``
     grey levels over the frames can tell (a standing vehicle, a flat road: none).
+    A pixel counts when it correlates by at least ``min_corr`` and its regression
+    slope on the background is the pixel's mean ratio to the background within 35 %
+    (what ``image = k * background`` implies; a body pixel's slope is about 0), or
+    when it correlates strongly (``(1 + min_corr) / 2 + 0.1``) whatever the slope
+    (a penumbra, a shadow edge sliding by under compression noise).
 
     Args:
         sums: ``(5, h, w)`` per-pixel sums over ``n`` frames of image, background,
@@ -665,7 +670,11 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
     var_b = np.maximum(sbb - sb * sb, 0.0)
     cov = sib - si * sb
     corr = cov / np.sqrt(var_i * var_b + 1e-9)
-    return (var_b >= min_std**2) & (corr >= min_corr)
+    # image = k * background: the regression slope equals the mean ratio (a body's slope is about 0)
+    slope = cov / np.maximum(var_b, 1e-9)
+    ratio = si / np.maximum(sb, 1.0)
+    scaled = (corr >= min_corr) & (np.abs(slope - ratio) <= 0.35 * ratio)
+    return (var_b >= min_std**2) & (scaled | (corr >= 0.5 * (1.0 + min_corr) + 0.1))
 
 
 def body_from_coverage(

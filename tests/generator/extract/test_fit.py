@@ -110,3 +110,25 @@ def test_fit_rejects_bad_valid_mask_shape():
     fitter = OrientedBoxFitter()
     with pytest.raises(ValueError, match="valid_mask"):
         fitter.fit(np.zeros((20, 30), np.uint8), Blobs.empty(0, 0.0), None, valid_mask=np.ones((5, 5), bool))
+
+
+def test_follows_ground_marks_shadow_not_body():
+    from truebox.generator.extract.fit import _follows_ground
+
+    rng = np.random.default_rng(3)
+    n, h, w = 30, 6, 12
+    sums = np.zeros((5, h, w))
+    body = rng.uniform(40, 200, (h, w))  # the body's own appearance, carried along
+    for _ in range(n):
+        back = rng.uniform(60, 140, (h, w))  # the ground sliding under the template
+        img = body + rng.normal(0, 1.5, (h, w))
+        img[:, 8:] = 0.55 * back[:, 8:] + rng.normal(0, 1.5, (h, 4))  # cast shadow: a scaled copy of the ground
+        img[:, :2] = back[:, :2]  # ground around the vehicle
+        sums += np.stack([img, back, img * img, back * back, img * back])
+    ground = _follows_ground(sums, n, min_std=2.0, min_corr=0.5)
+    assert ground[:, 8:].all() and ground[:, :2].all()
+    assert not ground[:, 2:8].any()
+    # a flat, unchanging ground tells nothing: no pixel is marked
+    flat = sums.copy()
+    flat[3] = flat[1] ** 2 / n
+    assert not _follows_ground(flat, n, min_std=2.0, min_corr=0.5).any()
