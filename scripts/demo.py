@@ -73,7 +73,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("out/demo"))
     ap.add_argument("--size", default="1280x720", help="drone frame size (the scene keeps its ground extent)")
-    ap.add_argument("--seconds", type=float, default=None, help="capture length (default: the scenario's)")
+    ap.add_argument("--start", type=float, default=3.0, help="scenario time the capture starts at (the truck's approach)")
+    ap.add_argument("--seconds", type=float, default=7.0, help="capture length: the approach, the slow-down and the left turn")
     ap.add_argument("--fps", type=float, default=30.0, help="drone frame rate")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
@@ -87,8 +88,7 @@ def main() -> None:
 
     t = _step("1/6 synthetic mcity capture (truck turning left, standing car, parked vehicles, hover, cloud shadow)")
     synth = ["synth", "mcity", "--out", str(capture), "--seed", str(args.seed), "--size", args.size, "--fps", str(args.fps)]
-    if args.seconds:
-        synth += ["--seconds", str(args.seconds)]
+    synth += ["--start", str(args.start), "--seconds", str(args.seconds)]
     _run(synth)
     spec = capture / "capture.json"
     timings["synth"] = time.perf_counter() - t
