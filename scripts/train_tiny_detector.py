@@ -7,15 +7,21 @@ box sides (GIoU loss). The exported graph decodes its own output into the
 YOLOv8 layout ``(B, 4 + C, N)`` (``cx, cy, w, h`` in input pixels, then class
 scores), so the evaluation hook reads it with its ``yolov8`` adapter (NMS there).
 
-Training data: a truebox dataset folder (``--dataset DIR``: ``annotations/
-instances_{split}.json`` and ``images/{split}``), or, without one, roadside frames
-rendered here: a pinhole camera over a ground plane with two crossing roads and
-vehicles as shaded cuboids, labelled with exact boxes, footprint quads,
-truncation, visible fraction and distance (``render_frame``). Whatever AP it
-reaches is printed at the end, measured by ``truebox.generator.evaluation``.
+Training data: one or more truebox dataset folders (``--dataset DIR``, repeatable:
+``annotations/instances_{split}.json`` and ``images/{split}``, e.g. written by
+``truebox generate --source truth`` from ``truebox synth`` captures), optionally
+mixed with ``--rendered N`` frames of the small cuboid renderer kept here
+(``render_frame``: a pinhole camera over two crossing roads, vehicles as shaded
+cuboids, exact labels; the evaluation tests draw their frames from it). Batches
+are augmented (zoom-in crops, flips, colour gain). After training, every
+``--eval-dataset`` folder is scored with ``truebox.generator.evaluation``.
 
-    .venv/bin/python scripts/train_tiny_detector.py --out generator/evaluation/assets/tiny_detector.onnx
-    .venv/bin/python scripts/train_tiny_detector.py --write-dataset /tmp/tiny_ds   # demo dataset only
+    .venv/bin/python scripts/train_tiny_detector.py --dataset DS1 --dataset DS2 --rendered 300 \\
+        --eval-dataset HELD_OUT --out generator/evaluation/assets/tiny_detector.onnx
+    .venv/bin/python scripts/train_tiny_detector.py --write-dataset /tmp/tiny_ds   # rendered dataset only
+
+The exact command and data of the committed model are in
+``generator/evaluation/assets/README.md``.
 """
 
 from __future__ import annotations
