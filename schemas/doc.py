@@ -14,6 +14,7 @@ from pathlib import Path
 import pyarrow as pa
 
 from truebox.schemas import coco as C
+from truebox.schemas import drone as D
 from truebox.schemas import frames as F
 from truebox.schemas import tracks as T
 
@@ -102,6 +103,20 @@ def schema_markdown() -> str:
         "without a point have nulls there.",
         "",
         *_table(F.tracks_shard_schema()),
+        "",
+        "## Drone-view side tables (`schemas/drone.py`)",
+        "",
+        "`registration.parquet` (`truebox extract --stage detect`): one row per decoded drone frame.",
+        "",
+        *_table(D.registration_schema()),
+        "",
+        "`detections.parquet` (same command): one row per moving blob per frame.",
+        "",
+        *_table(D.detections_schema()),
+        "",
+        "`truth_frames.parquet` (`truebox synth`): the exact frame -> plate homography of every rendered frame.",
+        "",
+        *_table(D.truth_frames_schema()),
         "",
         "## COCO (`annotations/instances_{split}.json`)",
         "",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
 from truebox.generator.spec import SpecError, load_spec
@@ -39,5 +40,5 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:
         print(f"truebox extract: {args.spec}: {exc}", file=sys.stderr)
         return 1
-    print(path)
+    print(json.dumps(path, indent=2, default=str) if isinstance(path, dict) else path)
     return 0

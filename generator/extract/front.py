@@ -361,35 +361,9 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
 
 
 def _schemas():
-    import pyarrow as pa
+    from truebox.schemas.drone import detections_schema, registration_schema
 
-    from truebox.schemas.tracks import FRAME, TIME_S
-
-    reg = pa.schema(
-        [
-            (FRAME, pa.int64()),
-            (TIME_S, pa.float64()),
-            ("ok", pa.bool_()),
-            ("inliers", pa.int32()),
-            ("residual_px", pa.float64()),
-            ("H_plate_from_frame", pa.list_(pa.float64(), 9)),
-            ("reason", pa.string()),
-        ]
-    )
-    det = pa.schema(
-        [
-            (FRAME, pa.int64()),
-            (TIME_S, pa.float64()),
-            ("blob", pa.int32()),
-            ("box_xyxy_px", pa.list_(pa.float64(), 4)),
-            ("centroid_px", pa.list_(pa.float64(), 2)),
-            ("area_m2", pa.float64()),
-            ("length_m", pa.float64()),
-            ("width_m", pa.float64()),
-            ("touches_edge", pa.bool_()),
-        ]
-    )
-    return reg, det
+    return registration_schema(), detections_schema()
 
 
 class _Overlay:

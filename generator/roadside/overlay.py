@@ -65,7 +65,7 @@ def write_overlay(spec, calib: RoadsideCalibration, tracks_table, out_path: Path
     try:
         import av
     except ImportError as exc:  # pragma: no cover - av is a core dependency
-        raise ImportError("write_overlay needs PyAV (`av`): install truebox with its video extra") from exc
+        raise ImportError("write_overlay needs PyAV (`av`), a core dependency of truebox: reinstall truebox") from exc
     import cv2
 
     if spec.roadside is None:

@@ -20,18 +20,11 @@ from truebox.generator.geometry import apply_homography, box_corners, wrap_angle
 from truebox.generator.synth.motion import point_motion
 from truebox.generator.synth.scenarios import SynthVehicle
 from truebox.schemas import tracks as T
+from truebox.schemas.drone import truth_frames_schema
 
 __all__ = ["vehicle_rows", "truth_table", "frames_table", "write_parquet", "load_truth", "load_truth_frames", "FRAMES_SCHEMA"]
 
-FRAMES_SCHEMA = pa.schema(
-    [
-        pa.field("frame", pa.int64(), nullable=False),
-        pa.field("time_s", pa.float64(), nullable=False),
-        pa.field("H_plate_from_frame", pa.list_(pa.float64(), 9), nullable=False),
-        pa.field("dropped", pa.bool_(), nullable=False),
-    ],
-    metadata={"truebox.table": "truth_frames"},
-)
+FRAMES_SCHEMA = truth_frames_schema()
 
 
 def vehicle_rows(
