@@ -9,6 +9,8 @@ renamed only when everything succeeded.
 
 from __future__ import annotations
 
+import contextlib
+
 import logging
 import os
 import queue
@@ -501,19 +503,13 @@ def detect_to_dir(spec: CaptureSpec, out_dir: str | os.PathLike, overlay: bool =
         summary["paths"] = {k: str(v) for k, v in targets.items()}
         return summary
     except BaseException:
+        # Nothing half-written may stay behind: close what is open, drop the temporaries.
         for w in writers:
-            try:
+            with contextlib.suppress(Exception):
                 w.close()
-            except Exception:
-                pass
         if ov is not None:
-            try:
+            with contextlib.suppress(Exception):
                 ov.container.close()
-            except Exception:
-                pass
         for p in temps.values():
-            try:
-                p.unlink()
-            except FileNotFoundError:
-                pass
+            p.unlink(missing_ok=True)
         raise
