@@ -143,8 +143,7 @@ def test_cli_writes_report(dataset, tmp_path):
 
 
 def test_committed_model_detects_rendered_vehicles(tmp_path):
-    if not ASSET.is_file():
-        pytest.skip("no committed model")
+    assert ASSET.is_file(), f"the committed detector is missing: {ASSET}"
     assert ASSET.stat().st_size < 5e6
     import importlib.util
 
