@@ -309,7 +309,8 @@ def _render(scenario, out, seed, seconds, size, gsd, fps, roadside, gps, dropped
 
     doc: dict = {
         "version": 1,
-        "name": f"synth-{cfg.name}" + (f"-{cfg.clip}" if cfg.name == "replay" else ""),
+        # The name is the capture id in datasets, unique per scenario, clip and seed.
+        "name": f"synth-{cfg.name}" + (f"-{cfg.clip}" if cfg.name == "replay" else "") + f"-seed{int(seed)}",
         "fps": cfg.fps,
         "seed": int(seed),
         "truth": "truth.parquet",

@@ -287,7 +287,7 @@ def test_size_and_gsd_keep_the_ground_extent(tmp_path):
 def test_empty_random_scene_is_still_a_capture(tmp_path):
     path = render_capture("random", tmp_path, seed=1, n_vehicles=0, **TINY)
     assert load_truth(path).num_rows == 0
-    assert load_spec(path).name == "synth-random"
+    assert load_spec(path).name == "synth-random-seed1"  # capture ids differ per seed
 
 
 def test_relief_displacement_leans_tall_bodies_away_from_the_nadir(tmp_path):
