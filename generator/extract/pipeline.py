@@ -296,14 +296,19 @@ def _anchor_truncated(c, a_rect, rect_len, rect_wid, a, length, plate_size) -> n
 
 
 def classify(length_m: float, width_m: float, classes: dict) -> str:
-    """The class whose size bounds hold the body; the tightest ``max_length_m`` wins, ``vehicle`` if none fits."""
+    """The class whose size bounds hold the body, ``vehicle`` if none fits.
+
+    The tightest ``max_length_m`` wins; classes whose bounds are the same (a truck
+    and a bus often are: size alone cannot tell them apart) go to the one listed
+    first in ``vehicles.classes``.
+    """
     fits = [
-        (c.max_length_m, name)
-        for name, c in classes.items()
+        (c.max_length_m, order, name)
+        for order, (name, c) in enumerate(classes.items())
         if c.min_length_m <= length_m <= c.max_length_m and c.min_width_m <= width_m <= c.max_width_m
     ]
     if fits:
-        return min(fits)[1]
+        return min(fits)[2]
     return "vehicle"
 
 

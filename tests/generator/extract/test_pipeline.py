@@ -314,6 +314,10 @@ def test_classify_by_size():
     assert classify(4.5, 1.8, CLASSES) == "car"
     assert classify(12.0, 2.5, CLASSES) == "truck"
     assert classify(1.0, 0.5, CLASSES) == "vehicle"
+    # Equal bounds (a truck and a bus of the same size): the class listed first wins, in either order.
+    same = VehicleClass(max_length_m=20.0, min_length_m=8.0)
+    assert classify(10.5, 2.6, {"car": VehicleClass(max_length_m=6.0), "truck": same, "bus": same}) == "truck"
+    assert classify(10.5, 2.6, {"car": VehicleClass(max_length_m=6.0), "bus": same, "truck": same}) == "bus"
 
 
 def test_tracks_table_maps_a_tilted_plate_exactly():
