@@ -312,6 +312,48 @@ def classify(length_m: float, width_m: float, classes: dict) -> str:
     return "vehicle"
 
 
+def backfill_warmup(
+    time_s: np.ndarray, track_id: np.ndarray, center_px: np.ndarray, angle_rad: np.ndarray,
+    score: np.ndarray, truncated: np.ndarray, *, max_span_s: float = 0.25, n_fit: int = 8,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of a track's first rows, measured before its template existed, from its first confident motion.
+
+    A track's first rows (``score == 0``: the coarse box of a blob that still holds
+    the cast shadow) carry a body offset the template alignment removes later. When
+    such rows lead a track for at most ``max_span_s`` and are not cut by the plate
+    edge, their centre and angle are replaced by the straight-line fit in time of
+    the next ``n_fit`` confident rows, extrapolated back. Their score stays 0, so
+    they remain marked as not measured by the template.
+
+    Args:
+        time_s, track_id, score: ``(n,)``; truncated: ``(n,)`` bool.
+        center_px: ``(n, 2)`` plate pixels; angle_rad: ``(n,)`` (continuous per track).
+
+    Returns:
+        New ``(n, 2)`` centres and ``(n,)`` angles.
+    """
+    center = np.array(center_px, dtype=np.float64, copy=True)
+    angle = np.array(angle_rad, dtype=np.float64, copy=True)
+    for tid in np.unique(track_id):
+        rows = np.flatnonzero(track_id == tid)
+        rows = rows[np.argsort(time_s[rows], kind="stable")]
+        confident = np.flatnonzero(score[rows] > 0)
+        if confident.size < n_fit or confident[0] == 0:
+            continue
+        lead = rows[: confident[0]]
+        if truncated[lead].any() or time_s[rows[confident[0]]] - time_s[lead[0]] > max_span_s:
+            continue
+        fit = rows[confident[:n_fit]]
+        t0 = time_s[fit[0]]
+        dt = time_s[fit] - t0
+        design = np.stack([np.ones_like(dt), dt], axis=1)
+        coef, *_ = np.linalg.lstsq(design, np.column_stack([center[fit], angle[fit]]), rcond=None)
+        back = np.stack([np.ones(lead.size), time_s[lead] - t0], axis=1) @ coef
+        center[lead] = back[:, :2]
+        angle[lead] = back[:, 2]
+    return center, angle
+
+
 def tracks_table(
     tracks: PlateTracks,
     ground_map: GroundMap,
@@ -334,8 +376,10 @@ def tracks_table(
     schema = T.tracks_schema(list(reference_points))
     if n == 0:
         return schema.empty_table()
-    c = tracks.center_px
-    f = np.stack([np.cos(tracks.angle_rad), np.sin(tracks.angle_rad)], axis=1)
+    c, angle = backfill_warmup(
+        tracks.time_s, tracks.track_id, tracks.center_px, tracks.angle_rad, tracks.score, tracks.truncated
+    )
+    f = np.stack([np.cos(angle), np.sin(angle)], axis=1)
     p = np.stack([-f[:, 1], f[:, 0]], axis=1)  # screen-clockwise of forward in (u, v)
     # the side that maps to the ground's left: the map's orientation decides
     g0 = ground_map.to_ground(c)

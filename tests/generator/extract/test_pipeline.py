@@ -467,3 +467,25 @@ def test_cli_reports_a_bad_spec(tmp_path, capsys):
     bad.write_text('{"name": "x"}')
     assert main(["extract", str(bad), "--out", str(tmp_path / "o")]) == 1
     assert "drone" in capsys.readouterr().err
+
+
+def test_warmup_rows_take_the_first_confident_motion():
+    """Rows measured before the template existed are back-filled; truncated or long lead-ins are kept."""
+    from truebox.generator.extract.pipeline import backfill_warmup
+
+    t = np.arange(20) / 30.0
+    centre = np.stack([100.0 + 150.0 * t, 50.0 - 30.0 * t], axis=1)
+    angle = 0.2 + 0.3 * t
+    noisy_c, noisy_a = centre.copy(), angle.copy()
+    noisy_c[:2] += [12.0, -5.0]  # the shadowed coarse box of the first two frames
+    noisy_a[:2] += 0.05
+    score = np.r_[0.0, 0.0, np.full(18, 0.95)]
+    ids = np.ones(20, int)
+    c, a = backfill_warmup(t, ids, noisy_c, noisy_a, score, np.zeros(20, bool))
+    np.testing.assert_allclose(c, centre, atol=1e-9)
+    np.testing.assert_allclose(a, angle, atol=1e-9)
+    # An entering (truncated) lead-in is left as measured.
+    trunc = np.zeros(20, bool)
+    trunc[:2] = True
+    c, _ = backfill_warmup(t, ids, noisy_c, noisy_a, score, trunc)
+    np.testing.assert_allclose(c, noisy_c)
