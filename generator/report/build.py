@@ -85,8 +85,8 @@ def build_report(
     """Write the report of ``table`` under ``out_dir``; returns the summary (with the files written).
 
     Figures: ``trajectories.png``; per track (the ``max_tracks`` longest)
-    ``tracks/track_XXXXX_kinematics.png`` (Fig. 5 analog) and
-    ``tracks/track_XXXXX_raw_vs_smoothed.png``; ``gps.png`` (Fig. 6 analog) when a
+    ``tracks/track_{id:05d}_kinematics.png`` (Fig. 5 analog) and
+    ``tracks/track_{id:05d}_raw_vs_smoothed.png``; ``gps.png`` (Fig. 6 analog) when a
     GPS log is given. Text: ``summary.json`` and ``summary.md``.
     """
     out = Path(out_dir)
