@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from truebox.generator.emit import projection as P
+from truebox.generator.emit.objects import flatten_objects
 from truebox.generator.emit.atomic import write_json_atomic
 from truebox.schemas import coco as C
 from truebox.schemas import frames as F
@@ -97,12 +97,6 @@ def segmentation_for(cuboid_px: np.ndarray, quad_px: np.ndarray, bbox_xyxy: np.n
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]), max(0.0, (x1 - x0) * (y1 - y0))
 
 
-def _fixed(arr: pa.Array, shape: tuple[int, ...]) -> np.ndarray:
-    flat = arr
-    for _ in shape:
-        flat = pc.list_flatten(flat)
-    return flat.to_numpy(zero_copy_only=False).astype(np.float64).reshape(len(arr), *shape)
-
 
 class CocoWriter:
     """Accumulates one split's COCO file; ``write(path)`` writes it atomically.
@@ -141,20 +135,14 @@ class CocoWriter:
                 "height": int(heights[r]),
                 C.EXTENSION_KEY: {C.IMG_EXT_CAPTURE_ID: cap, C.IMG_EXT_FRAME: int(frames[r]), C.IMG_EXT_TIME_S: _num(times[r])},
             })  # fmt: skip
-        objects = table.column(F.OBJECTS).combine_chunks()
-        parent = pc.list_parent_indices(objects).to_numpy()
-        flat = pc.list_flatten(objects)
-        m = len(flat)
+        objs = flatten_objects(table)
+        parent = objs.parent
+        m = len(objs)
         if m == 0:
             return
-        col = {name: flat.field(name) for name in F.OBJECT_COLUMNS}
-        bbox = _fixed(col[F.OBJ_BBOX_XYXY], (4,))
-        quad = _fixed(col[F.OBJ_QUAD_PX], (4, 2))
-        cub = _fixed(col[F.OBJ_CUBOID_PX], (8, 2))
-        size = _fixed(col[F.OBJ_SIZE_LWH_M], (3,))
-        ccam = _fixed(col[F.OBJ_CENTER_CAM_M], (3,))
-        scal = {k: col[k].to_numpy(zero_copy_only=False).astype(np.float64)
-                for k in (F.OBJ_TRUNCATION, F.OBJ_VISIBLE_FRACTION, F.OBJ_YAW_CAM_RAD, F.OBJ_DISTANCE_M) + F.KINEMATIC_COLUMNS}  # fmt: skip
+        col = objs.fields
+        bbox, quad, cub, size, ccam = objs.bbox, objs.quad, objs.cuboid, objs.size, objs.center_cam
+        scal = objs.scalars((F.OBJ_TRUNCATION, F.OBJ_VISIBLE_FRACTION, F.OBJ_YAW_CAM_RAD, F.OBJ_DISTANCE_M) + F.KINEMATIC_COLUMNS)
         W = np.array(widths, dtype=np.float64)[parent]
         Hh = np.array(heights, dtype=np.float64)[parent]
         # 3D corners in each frame's camera, for the keypoint visibility

@@ -30,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from truebox.generator.emit import projection as P
+from truebox.generator.emit.objects import flatten_objects
 from truebox.generator.emit.atomic import sha256_file
 from truebox.generator.emit.manifest import MANIFEST_NAME, Manifest
 from truebox.schemas import coco as C
@@ -117,12 +117,6 @@ def jpeg_size(data: bytes) -> tuple[int, int] | None:
         i += 2 + length
     return None
 
-
-def _fixed(arr: pa.Array, shape: tuple[int, ...]) -> np.ndarray:
-    flat = arr
-    for _ in shape:
-        flat = pc.list_flatten(flat)
-    return flat.to_numpy(zero_copy_only=False).astype(np.float64).reshape(len(arr), *shape)
 
 
 def _check_schema(col: _Collector, rel: str, got: pa.Schema, want: pa.Schema) -> bool:
@@ -211,23 +205,17 @@ class _FramesChecker:
             self.frame_index.setdefault(caps[r], []).append((split, dtimes[r] if dtimes[r] is not None else float("nan"), f"{rel} {where}"))
         frames += n
         # -- objects, vectorised ---------------------------------------------------------
-        objects = table.column(F.OBJECTS).combine_chunks()
-        parent = pc.list_parent_indices(objects).to_numpy()
-        flat = pc.list_flatten(objects)
+        flat = flatten_objects(table)
+        parent = flat.parent
         m = len(flat)
         rep.objects += m
         self.counts[split] = (frames, objs + m)
         rep.frames += n
         if m == 0:
             return
-        get = {name: flat.field(name) for name in F.OBJECT_COLUMNS}
-        bbox = _fixed(get[F.OBJ_BBOX_XYXY], (4,))
-        quad = _fixed(get[F.OBJ_QUAD_PX], (4, 2))
-        cub = _fixed(get[F.OBJ_CUBOID_PX], (8, 2))
-        size = _fixed(get[F.OBJ_SIZE_LWH_M], (3,))
-        ccam = _fixed(get[F.OBJ_CENTER_CAM_M], (3,))
-        scal = {k: get[k].to_numpy(zero_copy_only=False).astype(np.float64) for k in (
-            F.OBJ_X_M, F.OBJ_Y_M, F.OBJ_YAW_RAD, F.OBJ_TRUNCATION, F.OBJ_VISIBLE_FRACTION, F.OBJ_DISTANCE_M)}  # fmt: skip
+        get = flat.fields
+        bbox, quad, cub, size, ccam = flat.bbox, flat.quad, flat.cuboid, flat.size, flat.center_cam
+        scal = flat.scalars((F.OBJ_X_M, F.OBJ_Y_M, F.OBJ_YAW_RAD, F.OBJ_TRUNCATION, F.OBJ_VISIBLE_FRACTION, F.OBJ_DISTANCE_M))
         occ = get[F.OBJ_OCCLUSION_LEVEL].to_numpy(zero_copy_only=False)
         classes = get[F.OBJ_CLASS].to_pylist()
         tids = get[F.OBJ_TRACK_ID].to_pylist()
