@@ -103,7 +103,7 @@ class VehiclesSpec:
 class RoadsideSpec:
     video: Path
     image_size: tuple[int, int]  # width, height
-    intrinsics: dict[str, float]  # fx, fy, cx, cy
+    intrinsics: dict[str, float] | None  # fx, fy, cx, cy; None: focal estimated (square pixels, centred, no distortion)
     distortion: tuple[float, ...]  # OpenCV k1, k2, p1, p2, k3 (or fisheye k1..k4)
     correspondences: np.ndarray  # (n, 4) rows [u_plate, v_plate, u_road, v_road], road in raw pixels
     time_offset_s: float = 0.0  # roadside time = drone time + offset
@@ -112,8 +112,11 @@ class RoadsideSpec:
     truth: Path | None = None  # synthetic captures: the true camera, for scoring
 
     @property
-    def K(self) -> np.ndarray:
+    def K(self) -> np.ndarray | None:
+        """``(3, 3)`` camera matrix, or None when the intrinsics are to be estimated."""
         i = self.intrinsics
+        if i is None:
+            return None
         return np.array([[i["fx"], 0.0, i["cx"]], [0.0, i["fy"], i["cy"]], [0.0, 0.0, 1.0]])
 
 
@@ -352,7 +355,7 @@ def _parse_vehicles(c: _Checker, raw: Any) -> VehiclesSpec:
 
 def _parse_roadside(c: _Checker, raw: Any) -> RoadsideSpec | None:
     keys = {"video", "image_size", "intrinsics", "distortion", "correspondences", "time_offset_s", "fps", "fisheye", "truth"}
-    r = c.mapping(raw, "roadside", keys, {"video", "image_size", "intrinsics", "correspondences"})
+    r = c.mapping(raw, "roadside", keys, {"video", "image_size", "correspondences"})
     if r is None:
         return None
     video = c.file(r["video"], "roadside.video") if "video" in r else None
@@ -370,6 +373,12 @@ def _parse_roadside(c: _Checker, raw: Any) -> RoadsideSpec | None:
     dist: tuple[float, ...] | None = (0.0, 0.0, 0.0, 0.0) if fisheye else (0.0, 0.0, 0.0, 0.0, 0.0)
     if "distortion" in r:
         dist = c.numbers(r["distortion"], "roadside.distortion", (4,) if fisheye else (4, 5, 8))
+    if "intrinsics" not in r:
+        # Distortion coefficients act on coordinates normalised by a focal length: without it they mean nothing.
+        for key in ("distortion", "fisheye") if fisheye else ("distortion",):
+            if key in r:
+                c.fail(f"roadside.{key}", "needs roadside.intrinsics (lens distortion is relative to a focal length); "
+                       "leave both out to estimate the focal length of a distortion-free camera")  # fmt: skip
     corr = c.rows(r["correspondences"], "roadside.correspondences", 4, 4) if "correspondences" in r else None
     if corr is not None and size is not None:
         w, h = size
@@ -379,7 +388,7 @@ def _parse_roadside(c: _Checker, raw: Any) -> RoadsideSpec | None:
     offset = c.number(r.get("time_offset_s", 0.0), "roadside.time_offset_s")
     fps = c.number(r["fps"], "roadside.fps", positive=True) if "fps" in r else None
     truth = c.file(r["truth"], "roadside.truth") if "truth" in r else None
-    if any(x is None for x in (video, size, intr, dist, corr, offset)):
+    if any(x is None for x in (video, size, dist, corr, offset)) or (intr is None and "intrinsics" in r):
         return None
     return RoadsideSpec(
         video=video,

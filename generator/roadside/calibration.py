@@ -3,6 +3,12 @@
 ``calibrate(spec)`` fits the plate -> roadside homography on the undistorted
 correspondences, composes it with the ground map, decomposes it with K into the
 camera pose and refines the pose by PnP on the correspondences lifted to the ground.
+
+When the spec gives no intrinsics, the focal length is estimated: square pixels, the
+principal point at the image centre and no distortion (distortion coefficients are
+relative to a focal length, so a spec that gives them must give the intrinsics too).
+f comes in closed form from the homography, then f and the pose are refined together
+on the inliers' reprojection errors; the calibration records f's standard deviation.
 """
 
 from __future__ import annotations
@@ -19,9 +25,11 @@ import numpy as np
 from truebox.generator.geometry import apply_homography
 from truebox.generator.roadside.homography import HomographyFit, check_correspondences, fit_homography
 from truebox.generator.roadside.lens import LensModel
-from truebox.generator.roadside.pose import CameraAngles, PoseError, camera_angles, focal_from_homography, pose_from_homography, refine_pose
+from truebox.generator.roadside.pose import (
+    CameraAngles, PoseError, camera_angles, focal_from_homography, pose_from_homography, refine_focal_pose, refine_pose,
+)  # fmt: skip
 
-__all__ = ["RoadsideCalibration", "CalibrationError", "calibrate", "calibrate_points"]
+__all__ = ["RoadsideCalibration", "CalibrationError", "calibrate", "calibrate_points", "image_centre"]
 
 
 class CalibrationError(ValueError):
@@ -50,6 +58,10 @@ class RoadsideCalibration:
         focal_from_h_px: focal length estimated from H alone (square pixels, principal
             point from K), NaN where not observable; compare with K to sanity-check.
         correspondences: ``(n, 4)`` the rows used, [u_plate, v_plate, u_road_raw, v_road_raw].
+        focal_estimated: K was not given: ``K[0, 0] = K[1, 1]`` is the estimated focal
+            length, the principal point the image centre, no distortion.
+        focal_sigma_px: standard deviation of the estimated focal length, pixels (NaN
+            when K was given).
     """
 
     K: np.ndarray
@@ -68,6 +80,8 @@ class RoadsideCalibration:
     condition_number: float
     focal_from_h_px: float
     correspondences: np.ndarray
+    focal_estimated: bool = False
+    focal_sigma_px: float = float("nan")
 
     @property
     def lens(self) -> LensModel:
@@ -111,6 +125,8 @@ class RoadsideCalibration:
             "condition_number": self.condition_number,
             "focal_from_h_px": None if not np.isfinite(self.focal_from_h_px) else self.focal_from_h_px,
             "correspondences": self.correspondences.tolist(),
+            "focal_estimated": self.focal_estimated,
+            "focal_sigma_px": None if not np.isfinite(self.focal_sigma_px) else self.focal_sigma_px,
             "camera": {
                 "center_m": a.center_m.tolist(),
                 "height_m": a.height_m,
@@ -132,6 +148,8 @@ class RoadsideCalibration:
             pose_residuals_px=f(d["pose_residuals_px"], float), condition_number=float(d["condition_number"]),
             focal_from_h_px=float("nan") if d.get("focal_from_h_px") is None else float(d["focal_from_h_px"]),
             correspondences=f(d["correspondences"], float).reshape(-1, 4),
+            focal_estimated=bool(d.get("focal_estimated", False)),
+            focal_sigma_px=float("nan") if d.get("focal_sigma_px") is None else float(d["focal_sigma_px"]),
         )  # fmt: skip
 
     def save(self, path: Path | str) -> Path:
@@ -157,10 +175,16 @@ class RoadsideCalibration:
             raise CalibrationError(f"{path}: not a roadside calibration file ({exc})") from exc
 
 
+def image_centre(image_size: tuple[int, int]) -> tuple[float, float]:
+    """Principal point assumed when K is unknown: the centre of a ``(width, height)`` image,
+    in OpenCV pixel coordinates (pixel centres at integers)."""
+    return ((image_size[0] - 1) / 2.0, (image_size[1] - 1) / 2.0)
+
+
 def calibrate_points(
     correspondences: np.ndarray,
     H_ground_from_plate: np.ndarray,
-    lens: LensModel,
+    lens: LensModel | None,
     image_size: tuple[int, int],
     *,
     time_offset_s: float = 0.0,
@@ -169,6 +193,7 @@ def calibrate_points(
     refine: bool = True,
     pnp: bool = True,
     plate_noise_ratio: float = 1.0,
+    max_focal_rel_sigma: float = 0.1,
     rng: np.random.Generator | None = None,
     source: str = "roadside.correspondences",
 ) -> RoadsideCalibration:
@@ -180,19 +205,30 @@ def calibrate_points(
     is in roadside click-noise pixels. ``ransac``/``refine``/``pnp`` switch off the robust
     steps (for comparisons with the paper's plain fit). ``rng`` draws the RANSAC subsets
     when there are too many to try them all (default: seeded with 0, so runs repeat).
-    Raises CorrespondenceError, LensError or PoseError naming the problem.
+
+    ``lens=None``: K unknown. The camera is taken as a distortion-free pinhole with square
+    pixels and the principal point at :func:`image_centre`; f comes from the homography
+    (:func:`~truebox.generator.roadside.pose.focal_from_homography`) and, with ``pnp``, is
+    refined together with the pose on the inliers. A focal length whose standard deviation
+    exceeds ``max_focal_rel_sigma`` of itself is refused.
+
+    Raises CorrespondenceError, LensError, PoseError or CalibrationError naming the problem.
     """
     corr = np.asarray(correspondences, dtype=np.float64)
     if corr.ndim != 2 or corr.shape[1] != 4:
         raise CalibrationError(f"{source}: expected rows [u_plate, v_plate, u_road, v_road], got shape {corr.shape}")
-    lens.check_image(image_size)
+    if lens is not None:
+        lens.check_image(image_size)
     plate, raw = corr[:, :2], corr[:, 2:]
     check_correspondences(plate, raw, dst_size=image_size, source=source)
-    ideal = lens.undistort_pixels(raw)
     h = 0.5
-    d_du = (lens.undistort_pixels(raw + [h, 0.0]) - lens.undistort_pixels(raw - [h, 0.0])) / (2 * h)
-    d_dv = (lens.undistort_pixels(raw + [0.0, h]) - lens.undistort_pixels(raw - [0.0, h])) / (2 * h)
-    undist_jac = np.stack([d_du, d_dv], axis=-1)  # (n, 2, 2): d(ideal px)/d(raw px)
+    if lens is not None:
+        ideal = lens.undistort_pixels(raw)
+        d_du = (lens.undistort_pixels(raw + [h, 0.0]) - lens.undistort_pixels(raw - [h, 0.0])) / (2 * h)
+        d_dv = (lens.undistort_pixels(raw + [0.0, h]) - lens.undistort_pixels(raw - [0.0, h])) / (2 * h)
+        undist_jac = np.stack([d_du, d_dv], axis=-1)  # (n, 2, 2): d(ideal px)/d(raw px)
+    else:
+        ideal, undist_jac = raw, None
     ratio = plate_noise_ratio if refine else 0.0
     fit: HomographyFit = fit_homography(
         plate, ideal, threshold_px=threshold_px, ransac=ransac, refine=refine, source=source,
@@ -205,20 +241,46 @@ def calibrate_points(
     ground_jac = np.stack([g_du, g_dv], axis=-1)  # (n, 2, 2): d(ground m)/d(plate px)
     H_img_from_ground = fit.H @ np.linalg.inv(Hg)
     inl = fit.inliers
-    R, t = pose_from_homography(H_img_from_ground, lens.K, ground[inl])
-    if pnp:
-        R, t = refine_pose(R, t, ground[inl], raw[inl], lens, ground_jacobians=ground_jac[inl], src_noise_ratio=plate_noise_ratio)
+    sigma = float("nan")
+    estimated = lens is None
+    if estimated:
+        pp = image_centre(image_size)
+        try:
+            focal = focal_from_homography(H_img_from_ground, pp)
+        except PoseError as exc:
+            raise PoseError(f"{source}: {exc}") from exc
+        K = np.array([[focal, 0.0, pp[0]], [0.0, focal, pp[1]], [0.0, 0.0, 1.0]])
+        R, t = pose_from_homography(H_img_from_ground, K, ground[inl])
+        if pnp:
+            est = refine_focal_pose(
+                focal, R, t, ground[inl], ideal[inl], pp, ground_jacobians=ground_jac[inl], src_noise_ratio=plate_noise_ratio
+            )  # fmt: skip
+            R, t, sigma = est.R, est.t, est.focal_sigma_px
+            K = np.array([[est.focal_px, 0.0, pp[0]], [0.0, est.focal_px, pp[1]], [0.0, 0.0, 1.0]])
+            if not sigma <= max_focal_rel_sigma * est.focal_px:
+                a = camera_angles(R, t)
+                raise CalibrationError(
+                    f"{source}: the points do not pin down the focal length: f = {est.focal_px:.0f} +- {sigma:.0f} px "
+                    f"(more than {100 * max_focal_rel_sigma:g}%), camera pitch {np.degrees(a.pitch_rad):.1f} deg; "
+                    "give roadside.intrinsics, or click points spread farther in depth and across the image"
+                )
+        lens = LensModel(K, np.zeros(5))
+    else:
+        R, t = pose_from_homography(H_img_from_ground, lens.K, ground[inl])
+        if pnp:
+            R, t = refine_pose(R, t, ground[inl], raw[inl], lens, ground_jacobians=ground_jac[inl], src_noise_ratio=plate_noise_ratio)
+        try:
+            focal = focal_from_homography(H_img_from_ground, (lens.K[0, 2], lens.K[1, 2]))
+        except PoseError:
+            focal = float("nan")
     cam = np.column_stack([ground, np.zeros(len(ground))]) @ R.T + t
     pose_res = np.linalg.norm(lens.project(cam) - raw, axis=1)
-    try:
-        focal = focal_from_homography(H_img_from_ground, (lens.K[0, 2], lens.K[1, 2]))
-    except PoseError:
-        focal = float("nan")
     return RoadsideCalibration(
         K=lens.K, dist=lens.dist, R=R, t=t, H_road_from_plate=fit.H, H_ground_from_plate=Hg,
         image_size=(int(image_size[0]), int(image_size[1])), fisheye=lens.fisheye, time_offset_s=float(time_offset_s),
         residuals=fit.residuals_px, loo_px=fit.loo_px, inliers=fit.inliers, pose_residuals_px=pose_res,
         condition_number=fit.condition_number, focal_from_h_px=focal, correspondences=corr,
+        focal_estimated=estimated, focal_sigma_px=sigma,
     )  # fmt: skip
 
 
@@ -226,6 +288,8 @@ def calibrate(
     spec, *, threshold_px: float = 4.0, ransac: bool = True, refine: bool = True, pnp: bool = True, rng: np.random.Generator | None = None
 ) -> RoadsideCalibration:
     """Roadside calibration of a ``CaptureSpec`` (its ``roadside`` and ``ground`` sections).
+
+    Without ``roadside.intrinsics`` the focal length is estimated (see :func:`calibrate_points`).
 
     ``rng`` (default: seeded with the spec's ``seed``, else 0) draws RANSAC subsets when
     there are too many correspondences to try every 4-subset.
@@ -235,7 +299,7 @@ def calibrate(
         raise CalibrationError(f"{spec.source}: the capture spec has no roadside section")
     if spec.ground is None:
         raise CalibrationError(f"{spec.source}: the capture spec has no ground section (needed for the camera pose)")
-    lens = LensModel(rs.K, np.asarray(rs.distortion, dtype=np.float64), rs.fisheye)
+    lens = None if rs.intrinsics is None else LensModel(rs.K, np.asarray(rs.distortion, dtype=np.float64), rs.fisheye)
     gm = spec.ground.ground_map()
     return calibrate_points(
         rs.correspondences, gm.H_ground_from_plate, lens, rs.image_size, time_offset_s=rs.time_offset_s,

@@ -36,10 +36,16 @@ def format_report(calib) -> str:
         f"condition number (normalised DLT) {calib.condition_number:.3g}",
         f"camera centre [{a.center_m[0]:.2f}, {a.center_m[1]:.2f}, {a.center_m[2]:.2f}] m, height {a.height_m:.2f} m",
         f"pitch {np.degrees(a.pitch_rad):.2f} deg (down), yaw {np.degrees(a.yaw_rad):.2f} deg (CCW from east), roll {np.degrees(a.roll_rad):.2f} deg",
-        f"focal fx {calib.K[0, 0]:.1f} px; from the homography alone {calib.focal_from_h_px:.1f} px",
     ]
     f_h = calib.focal_from_h_px
-    if np.isfinite(f_h) and abs(f_h / calib.K[0, 0] - 1.0) > 0.1:
+    if calib.focal_estimated:
+        lines.append(
+            f"estimated focal length {calib.K[0, 0]:.1f} +- {calib.focal_sigma_px:.1f} px (1 sigma; closed form from the homography "
+            f"{f_h:.1f} px), principal point at the image centre ({calib.K[0, 2]:.1f}, {calib.K[1, 2]:.1f}), no distortion"
+        )
+    else:
+        lines.append(f"focal fx {calib.K[0, 0]:.1f} px; from the homography alone {f_h:.1f} px")
+    if not calib.focal_estimated and np.isfinite(f_h) and abs(f_h / calib.K[0, 0] - 1.0) > 0.1:
         lines.append(
             f"warning: the points imply a focal length {100 * (f_h / calib.K[0, 0] - 1):+.0f}% off roadside.intrinsics.fx; "
             "check the intrinsics, the distortion and the ground map"

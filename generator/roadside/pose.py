@@ -17,7 +17,10 @@ import numpy as np
 
 from truebox.generator.roadside.lens import LensModel
 
-__all__ = ["PoseError", "CameraAngles", "pose_from_homography", "refine_pose", "focal_from_homography", "camera_angles"]
+__all__ = [
+    "PoseError", "CameraAngles", "FocalPose", "pose_from_homography", "refine_pose", "focal_from_homography",
+    "refine_focal_pose", "camera_angles",
+]  # fmt: skip
 
 
 class PoseError(ValueError):
@@ -149,31 +152,26 @@ def _project_pose(p: np.ndarray, obj: np.ndarray, lens: LensModel) -> np.ndarray
     return lens.project(obj @ Rm.T + p[3:])
 
 
-def _whitened_pose_lm(p: np.ndarray, obj: np.ndarray, raw: np.ndarray, lens: LensModel, Jg: np.ndarray, r: float, iterations: int = 30) -> np.ndarray:
-    """LM over (rvec, t) on reprojection errors whitened by ``I + r^2 J_P J_P^T``."""
-    eps = 1e-4  # metres, for the ground -> pixel Jacobian
-    base = _project_pose(p, obj, lens)
-    dx = (_project_pose(p, obj + [eps, 0, 0], lens) - base) / eps
-    dy = (_project_pose(p, obj + [0, eps, 0], lens) - base) / eps
-    Jpix_ground = np.stack([dx, dy], axis=-1)  # (n, 2, 2): d(px)/d(ground m)
-    JP = Jpix_ground @ Jg  # d(px)/d(plate px)
-    C = np.eye(2) + r * r * (JP @ np.swapaxes(JP, 1, 2))
-    Linv = np.linalg.inv(np.linalg.cholesky(C))
+def _levenberg_marquardt(resid, p: np.ndarray, iterations: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimise ``|resid(p)|^2`` from ``p`` (forward-difference Jacobian, Marquardt damping).
 
-    def resid(q: np.ndarray) -> np.ndarray:
-        e = _project_pose(q, obj, lens) - raw
-        return np.einsum("nij,nj->ni", Linv, e).ravel()
-
+    Returns ``(p, z, J)``: the solution, its residual vector and the Jacobian there.
+    """
     z = resid(p)
     cost = float(z @ z)
     lam = 1e-3
-    for _ in range(iterations):
-        J = np.empty((z.size, 6))
-        for k in range(6):
+
+    def jacobian(p: np.ndarray, z: np.ndarray) -> np.ndarray:
+        J = np.empty((z.size, p.size))
+        for k in range(p.size):
             h = 1e-6 * max(1.0, abs(p[k]))
             q = p.copy()
             q[k] += h
             J[:, k] = (resid(q) - z) / h
+        return J
+
+    J = jacobian(p, z)
+    for _ in range(iterations):
         A, b = J.T @ J, J.T @ z
         try:
             step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -b)
@@ -184,40 +182,184 @@ def _whitened_pose_lm(p: np.ndarray, obj: np.ndarray, raw: np.ndarray, lens: Len
         if np.isfinite(c_new) and c_new < cost:
             done = cost - c_new <= 1e-12 * cost
             p, z, cost, lam = p + step, z_new, c_new, max(lam / 10, 1e-12)
+            J = jacobian(p, z)
             if done:
                 break
         else:
             lam *= 10
             if lam > 1e8:
                 break
-    return p
+    return p, z, J
 
 
-def focal_from_homography(H_img_from_ground: np.ndarray, principal_point: tuple[float, float]) -> float:
-    """Focal length (pixels) from a ``(3, 3)`` pixel <- ground-metre homography, K unknown.
+def _whitening(project, obj: np.ndarray, Jg: np.ndarray, r: float) -> np.ndarray:
+    """``(n, 2, 2)`` inverse Cholesky factors of ``I + r^2 J_P J_P^T`` (J_P: px per plate px)."""
+    eps = 1e-4  # metres, for the ground -> pixel Jacobian
+    base = project(obj)
+    dx = (project(obj + [eps, 0, 0]) - base) / eps
+    dy = (project(obj + [0, eps, 0]) - base) / eps
+    JP = np.stack([dx, dy], axis=-1) @ Jg  # (n, 2, 2): d(px)/d(plate px)
+    C = np.eye(2) + r * r * (JP @ np.swapaxes(JP, 1, 2))
+    return np.linalg.inv(np.linalg.cholesky(C))
 
-    Assumes square pixels and the given principal point. With ``M = K^-1 H`` the columns
-    m1, m2 must be orthogonal and of equal length; each gives a linear equation in
-    ``w = 1 / f^2``, solved in least squares.
+
+def _whitened_pose_lm(p: np.ndarray, obj: np.ndarray, raw: np.ndarray, lens: LensModel, Jg: np.ndarray, r: float, iterations: int = 30) -> np.ndarray:
+    """LM over (rvec, t) on reprojection errors whitened by ``I + r^2 J_P J_P^T``."""
+    Linv = _whitening(lambda o: _project_pose(p, o, lens), obj, Jg, r)
+
+    def resid(q: np.ndarray) -> np.ndarray:
+        e = _project_pose(q, obj, lens) - raw
+        return np.einsum("nij,nj->ni", Linv, e).ravel()
+
+    return _levenberg_marquardt(resid, p, iterations)[0]
+
+
+def focal_from_homography(H_img_from_ground: np.ndarray, principal_point: tuple[float, float], *, min_tilt_deg: float = 3.0) -> float:
+    """Focal length (pixels) from a ``(3, 3)`` ideal-pixel <- ground-metre homography, K unknown.
+
+    Assumes square pixels, no skew and the given principal point ``(cx, cy)`` pixels.
+    With ``M = K^-1 H`` the columns m1, m2 (images of the ground X and Y axes) must be
+    orthogonal and of equal length; each gives an equation linear in ``w = 1 / f^2``,
+    solved together in least squares (Zhang 2000; the pair is the real and imaginary part
+    of the circular-point constraint, so the answer does not depend on how the ground
+    axes are turned). One ground axis parallel to the image plane (its vanishing point at
+    infinity, e.g. a level camera looking along a ground axis) is not degenerate here:
+    the orthogonality equation becomes void and the equal-length one still fixes f.
 
     Raises:
-        PoseError: when the constraints give no positive solution (the ground plane is
-            nearly parallel to the image plane, where f is not observable).
+        PoseError: when f is not observable: the ground's vanishing line is at infinity
+            (the camera looks straight down, both vanishing points at infinity), the two
+            constraints admit no positive ``w``, or the implied view is within
+            ``min_tilt_deg`` of straight down (f then rests on noise).
     """
     H = np.asarray(H_img_from_ground, dtype=np.float64)
+    if H.shape != (3, 3) or not np.isfinite(H).all():
+        raise ValueError(f"H must be a finite (3, 3) matrix, got shape {H.shape}")
     cx, cy = principal_point
     Hc = np.array([[1.0, 0.0, -cx], [0.0, 1.0, -cy], [0.0, 0.0, 1.0]]) @ H
-    Hc = Hc / np.linalg.norm(Hc)
-    h = Hc
+    h = Hc / np.linalg.norm(Hc[:2, :2])  # unit scale of the ground axes' image columns
+    if np.hypot(h[2, 0], h[2, 1]) < 1e-12:
+        raise PoseError(
+            "the focal length is not observable: the ground's vanishing line is at infinity "
+            "(image plane parallel to the ground, camera looking straight down); give roadside.intrinsics"
+        )
     a1 = h[0, 0] * h[0, 1] + h[1, 0] * h[1, 1]
     b1 = h[2, 0] * h[2, 1]
     a2 = h[0, 0] ** 2 + h[1, 0] ** 2 - h[0, 1] ** 2 - h[1, 1] ** 2
     b2 = h[2, 0] ** 2 - h[2, 1] ** 2
     denom = a1 * a1 + a2 * a2
     w = -(a1 * b1 + a2 * b2) / denom if denom > 0 else -1.0
-    if not w > 0:
-        raise PoseError("the focal length is not observable from this homography (ground plane nearly fronto-parallel)")
-    return float(1.0 / np.sqrt(w))
+    if not (np.isfinite(w) and w > 0):
+        raise PoseError(
+            "the focal length is not observable from these points: the orthogonality and equal-length constraints "
+            "of the ground axes admit no real focal length (ground plane nearly parallel to the image plane, "
+            "or the points disagree with a square-pixel camera centred on the image)"
+        )
+    f = float(1.0 / np.sqrt(w))
+    m = np.linalg.solve(np.diag([f, f, 1.0]), Hc)
+    normal = np.cross(m[:, 0], m[:, 1])
+    tilt = np.degrees(np.arccos(min(1.0, abs(normal[2]) / np.linalg.norm(normal))))
+    if tilt < min_tilt_deg:
+        raise PoseError(
+            f"the focal length is not observable: the camera looks {tilt:.1f} deg from straight down "
+            f"(at least {min_tilt_deg:g} deg needed, the ground's vanishing line is then near infinity); give roadside.intrinsics"
+        )
+    return f
+
+
+@dataclass(frozen=True)
+class FocalPose:
+    """Focal length and pose estimated together (K unknown, square pixels).
+
+    Attributes:
+        focal_px: focal length, pixels.
+        focal_sigma_px: its standard deviation from the Jacobian at the solution, with the
+            residual scale estimated from the points (principal point taken as exact).
+        R: ``(3, 3)``, t: ``(3,)``: world -> camera (see the module docstring).
+        rms_px: RMS of the (whitened) reprojection residuals, pixels.
+    """
+
+    focal_px: float
+    focal_sigma_px: float
+    R: np.ndarray
+    t: np.ndarray
+    rms_px: float
+
+
+def _project_pinhole(p: np.ndarray, obj: np.ndarray, principal_point: np.ndarray) -> np.ndarray:
+    import cv2
+
+    Rm, _ = cv2.Rodrigues(p[1:4])
+    cam = obj @ Rm.T + p[4:]
+    return np.exp(p[0]) * cam[:, :2] / cam[:, 2:3] + principal_point
+
+
+def refine_focal_pose(
+    focal_px: float,
+    R: np.ndarray,
+    t: np.ndarray,
+    ground_xy: np.ndarray,
+    img_px: np.ndarray,
+    principal_point: tuple[float, float],
+    *,
+    ground_jacobians: np.ndarray | None = None,
+    src_noise_ratio: float = 0.0,
+    iterations: int = 50,
+) -> FocalPose:
+    """Levenberg-Marquardt over ``(log f, rvec, t)`` on the reprojection residuals of ground points.
+
+    The camera is a pinhole with ``K = [[f, 0, cx], [0, f, cy], [0, 0, 1]]`` and no
+    distortion. Pass only the inliers (RANSAC's outliers would pull f). Residuals are
+    whitened as in :func:`refine_pose` when the ground points come from noisy plate clicks.
+
+    Args:
+        focal_px, R, t: starting point (e.g. :func:`focal_from_homography` and
+            :func:`pose_from_homography`).
+        ground_xy: ``(n, 2)`` ground positions (Z = 0), metres; n >= 4.
+        img_px: ``(n, 2)`` their roadside pixels (undistorted).
+        principal_point: ``(cx, cy)`` pixels, held fixed.
+        ground_jacobians: ``(n, 2, 2)`` d(ground m)/d(plate px).
+        src_noise_ratio: plate click noise relative to the roadside's.
+
+    Raises:
+        PoseError: fewer than 4 points, or a solution with points behind the camera.
+    """
+    import cv2
+
+    g = np.asarray(ground_xy, np.float64).reshape(-1, 2)
+    img = np.asarray(img_px, np.float64).reshape(-1, 2)
+    if g.shape[0] < 4 or img.shape != g.shape:
+        raise PoseError(f"focal and pose refinement needs >= 4 ground/pixel pairs of equal count, got {g.shape[0]} and {img.shape[0]}")
+    if not focal_px > 0:
+        raise ValueError(f"focal_px must be positive, got {focal_px}")
+    obj = np.column_stack([g, np.zeros(len(g))])
+    pp = np.asarray(principal_point, np.float64)
+    p0 = np.r_[np.log(focal_px), cv2.Rodrigues(np.asarray(R, np.float64))[0].ravel(), np.asarray(t, np.float64).ravel()]
+    if src_noise_ratio > 0 and ground_jacobians is not None:
+        Jg = np.asarray(ground_jacobians, np.float64).reshape(-1, 2, 2)
+        Linv = _whitening(lambda o: _project_pinhole(p0, o, pp), obj, Jg, float(src_noise_ratio))
+    else:
+        Linv = np.broadcast_to(np.eye(2), (len(g), 2, 2))
+
+    def resid(q: np.ndarray) -> np.ndarray:
+        return np.einsum("nij,nj->ni", Linv, _project_pinhole(q, obj, pp) - img).ravel()
+
+    p, z, J = _levenberg_marquardt(resid, p0, iterations)
+    Rr, _ = cv2.Rodrigues(p[1:4])
+    tr = p[4:].copy()
+    if np.any(obj @ Rr.T @ np.array([0.0, 0.0, 1.0]) + tr[2] <= 0):
+        raise PoseError("the focal length and pose refinement put ground points behind the camera")
+    dof = z.size - p.size
+    f = float(np.exp(p[0]))
+    sigma = float("nan")
+    if dof > 0:
+        s2 = float(z @ z) / dof
+        try:
+            cov = np.linalg.inv(J.T @ J) * s2
+            sigma = f * float(np.sqrt(max(cov[0, 0], 0.0)))
+        except np.linalg.LinAlgError:
+            sigma = float("inf")
+    return FocalPose(focal_px=f, focal_sigma_px=sigma, R=Rr, t=tr, rms_px=float(np.sqrt(np.mean(z**2) * 2)))
 
 
 def camera_angles(R: np.ndarray, t: np.ndarray) -> CameraAngles:

@@ -57,3 +57,27 @@ def tracks_table(rows: list[dict]) -> pa.Table:
         for c in cols:
             cols[c].append(r.get(c, 0))
     return pa.table(cols)
+
+
+def pinhole_scene(
+    rng: np.random.Generator, focal_px: float, pitch_deg: float, height_m: float = 8.0, n: int = 13, noise_px: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A distortion-free square-pixel camera centred on the 1280x720 image, 25 m south of the
+    origin, heading roughly north; ``n`` ground points seen at pixels spread over the image.
+
+    Returns ``(K, R, t, corr)`` with ``corr`` ``(n, 4)`` rows [u_plate, v_plate, u_road, v_road]
+    (plate clicks 0.5 px noise, roadside ``noise_px``).
+    """
+    from truebox.generator.geometry import apply_homography
+
+    K_ = np.array([[focal_px, 0.0, (SIZE[0] - 1) / 2], [0.0, focal_px, (SIZE[1] - 1) / 2], [0.0, 0.0, 1.0]])
+    R, t = look_at(np.array([0.0, -25.0, height_m]), np.pi / 2 + rng.uniform(-0.3, 0.3), np.radians(pitch_deg), np.radians(rng.uniform(-2, 2)))
+    centre = -R.T @ t
+    px = np.column_stack([rng.uniform(30, SIZE[0] - 30, 4000), rng.uniform(30, SIZE[1] - 30, 4000)])
+    rays = np.column_stack([(px - K_[:2, 2]) / focal_px, np.ones(len(px))]) @ R  # world directions
+    s = -centre[2] / rays[:, 2]
+    g = centre[:2] + s[:, None] * rays[:, :2]
+    keep = np.flatnonzero((s > 0) & (np.hypot(*(g - centre[:2]).T) < 70))[:n]
+    plate = apply_homography(np.linalg.inv(H_GROUND_FROM_PLATE), g[keep]) + rng.normal(0, 0.5, (keep.size, 2))
+    road = np.clip(px[keep] + rng.normal(0, noise_px, (keep.size, 2)), 0, np.array(SIZE) - 1.0)
+    return K_, R, t, np.column_stack([plate, road])

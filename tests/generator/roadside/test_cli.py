@@ -1,14 +1,15 @@
 import json
 
 import numpy as np
+import pytest
 
 from truebox.generator.cli import main
 
 from .test_calibration import _correspondences
-from ._camera import DIST, K, PX_PER_M, SIZE
+from ._camera import DIST, K, PX_PER_M, SIZE, pinhole_scene
 
 
-def _write_spec(tmp_path, corr):
+def _write_spec(tmp_path, corr, known_k=True):
     (tmp_path / "d.mp4").write_bytes(b"")
     (tmp_path / "r.mp4").write_bytes(b"")  # undecodable: the figure gets a blank roadside panel
     doc = {
@@ -21,6 +22,8 @@ def _write_spec(tmp_path, corr):
             "distortion": DIST.tolist(), "correspondences": corr.tolist(),
         },
     }  # fmt: skip
+    if not known_k:
+        del doc["roadside"]["intrinsics"], doc["roadside"]["distortion"]
     path = tmp_path / "capture.json"
     path.write_text(json.dumps(doc))
     return path
@@ -48,3 +51,16 @@ def test_calibrate_command_names_the_bad_rows(tmp_path, capsys):
     assert main(["calibrate", str(spec), "--no-figure"]) == 1
     assert "repeated source points at rows 2 and 9" in capsys.readouterr().err
     assert not (tmp_path / "roadside" / "calibration.json").exists()
+
+
+def test_calibrate_command_prints_the_estimated_focal_length(tmp_path, capsys):
+    _, _, _, corr = pinhole_scene(np.random.default_rng(4), 1100.0, 20.0)
+    spec = _write_spec(tmp_path, corr, known_k=False)
+    assert main(["calibrate", str(spec), "--no-figure", "--out", str(tmp_path / "out")]) == 0
+    text = capsys.readouterr().out
+    line = next(x for x in text.splitlines() if x.startswith("estimated focal length"))
+    f, sigma = float(line.split()[3]), float(line.split()[5])
+    assert abs(f - 1100.0) < max(4 * sigma, 1.0) and 0 < sigma < 30
+    assert "principal point at the image centre (639.5, 359.5)" in line and "focal fx" not in text
+    saved = json.loads((tmp_path / "out" / "calibration.json").read_text())
+    assert saved["focal_estimated"] is True and saved["K"][0][0] == pytest.approx(f, abs=0.1)

@@ -2,9 +2,11 @@ import numpy as np
 import pytest
 
 from truebox.generator.roadside.lens import LensModel
-from truebox.generator.roadside.pose import PoseError, camera_angles, focal_from_homography, pose_from_homography, refine_pose
+from truebox.generator.roadside.pose import (
+    PoseError, camera_angles, focal_from_homography, pose_from_homography, refine_focal_pose, refine_pose,
+)  # fmt: skip
 
-from ._camera import DIST, K, R_TRUE, T_TRUE, ground_points, look_at
+from ._camera import DIST, K, R_TRUE, T_TRUE, ground_points, look_at, pinhole_scene, H_GROUND_FROM_PLATE
 
 
 def _H(R, t, K=K):
@@ -33,10 +35,38 @@ def test_focal_from_homography():
         assert focal_from_homography(_H(R_TRUE, T_TRUE, Kf), (640, 360)) == pytest.approx(f, rel=1e-9)
 
 
+def test_focal_with_a_vanishing_point_at_infinity():
+    # Level roll, heading north: the ground X axis is parallel to the image plane, so its
+    # vanishing point is at infinity and the orthogonality constraint alone says nothing.
+    R, t = look_at(np.array([0.0, -25.0, 8.0]), np.pi / 2, np.radians(12.0))
+    Kf = np.array([[850.0, 0, 640], [0, 850.0, 360], [0, 0, 1.0]])
+    H = _H(R, t, Kf)
+    assert abs(H[2, 0]) < 1e-12
+    assert focal_from_homography(H, (640, 360)) == pytest.approx(850.0, rel=1e-9)
+
+
 def test_focal_not_observable_for_a_fronto_parallel_plane():
     R, t = look_at(np.array([0.0, 0.0, 30.0]), 0.0, np.pi / 2)  # looking straight down
-    with pytest.raises(PoseError, match="not observable"):
+    with pytest.raises(PoseError, match="not observable: the ground's vanishing line is at infinity"):
         focal_from_homography(_H(R, t), (640, 360))
+
+
+def test_focal_not_observable_near_straight_down():
+    R, t = look_at(np.array([0.0, 0.0, 30.0]), 0.4, np.radians(88.0))
+    with pytest.raises(PoseError, match="looks 2.0 deg from straight down"):
+        focal_from_homography(_H(R, t), (640, 360))
+
+
+def test_refine_focal_pose_from_a_wrong_start():
+    rng = np.random.default_rng(3)
+    K_true, R_true, t_true, corr = pinhole_scene(rng, 1200.0, 16.0)
+    g = corr[:, :2] @ H_GROUND_FROM_PLATE[:2, :2].T + H_GROUND_FROM_PLATE[:2, 2]  # affine plate map
+    R0, t0 = look_at(-R_true.T @ t_true + [0.4, 0.6, -0.5], np.pi / 2, np.radians(14.0))
+    est = refine_focal_pose(1000.0, R0, t0, g, corr[:, 2:], (K_true[0, 2], K_true[1, 2]))
+    assert est.focal_px == pytest.approx(1200.0, rel=0.02)
+    assert 0 < est.focal_sigma_px < 0.02 * 1200.0 and abs(est.focal_px - 1200.0) < 4 * est.focal_sigma_px
+    assert np.linalg.norm(-est.R.T @ est.t - (-R_true.T @ t_true)) < 0.5
+    assert 0.5 < est.rms_px < 2.0  # 1 px roadside noise, plate noise not whitened here
 
 
 def test_mirrored_ground_frame_is_rejected():
