@@ -8,6 +8,11 @@ corner RMSEs in raw pixels against the true camera projecting the true vehicle p
   norm-DLT    Hartley-normalised DLT on all points, pose by decomposition
   +RANSAC     normalised DLT with RANSAC (mis-click rejected), pose by decomposition
   full        +RANSAC, Levenberg-Marquardt refinement and PnP pose refinement (the default)
+  true cam    the true camera: the floor that track error alone leaves
+
+A second table compares, on distortion-free cameras of varied focal length, pitch and
+height, the full calibration given K against the same with K unknown (focal length
+estimated, principal point assumed at the image centre) and against a guessed nominal K.
 
 Tracks: "true" uses the exact poses; "extracted" adds extraction-like noise to them
 (position 0.04 m, yaw 0.4 deg, length/width 0.05 m, per track and frame) unless real
@@ -44,11 +49,14 @@ KIN = (T.SPEED_MPS, T.V_LON_MPS, T.V_LAT_MPS, T.YAW_RATE_RADPS, T.SLIP_RAD, T.A_
 # -- a synthetic camera and scene --------------------------------------------------------
 
 
-def make_camera(rng: np.random.Generator):
-    f = 1000.0 * rng.uniform(0.95, 1.05)
+def make_camera(rng: np.random.Generator, focal_px=(950.0, 1050.0), pitch_deg=(10.0, 25.0), height_m=(5.0, 12.0), distorted=True):
+    """A roadside camera: ``(K, dist, R, t)``; principal point a few pixels off centre."""
+    f = rng.uniform(*focal_px)
     K = np.array([[f, 0, 640 + rng.uniform(-8, 8)], [0, f, 360 + rng.uniform(-6, 6)], [0, 0, 1.0]])
     dist = np.array([rng.uniform(-0.32, -0.24), rng.uniform(0.06, 0.11), rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3), rng.uniform(-0.02, 0.0)])
-    height, pitch, yaw = rng.uniform(5, 12), np.radians(rng.uniform(10, 25)), rng.uniform(-np.pi, np.pi)
+    if not distorted:
+        dist[:] = 0.0
+    height, pitch, yaw = rng.uniform(*height_m), np.radians(rng.uniform(*pitch_deg)), rng.uniform(-np.pi, np.pi)
     centre = np.array([rng.uniform(-20, 20), rng.uniform(-20, 20), height])
     z = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), -np.sin(pitch)])
     x = np.array([np.sin(yaw), -np.cos(yaw), 0.0])
@@ -153,7 +161,7 @@ def rmse(x) -> float:
 
 
 def bench_calibration(seeds: int) -> None:
-    names = ("paper", "norm-DLT", "+RANSAC", "full")
+    names = ("paper", "norm-DLT", "+RANSAC", "full", "true cam")
     err = {(m, tr, k): [] for m in names for tr in ("true", "extracted") for k in ("quad_px", "cuboid_px")}
     paper_h = {"true": [], "extracted": []}
     caught = 0
@@ -168,7 +176,7 @@ def bench_calibration(seeds: int) -> None:
         noisy = extraction_noise(rng, truth)
         true_cal = replace(calibrate_points(corr, Hg, lens, SIZE), R=R, t=t)
         ref = label_states(truth, FrameGeometry(true_cal), 0.0, 0.0, CLASSES)
-        variants = calibration_variants(corr, Hg, lens)
+        variants = {**calibration_variants(corr, Hg, lens), "true cam": true_cal}
         caught += int((~variants["full"].inliers).sum() == 1)
         for m, cal in variants.items():
             geom = FrameGeometry(cal)
@@ -188,7 +196,57 @@ def bench_calibration(seeds: int) -> None:
         for m in names:
             q, c = rmse(err[(m, tr, "quad_px")]), rmse(err[(m, tr, "cuboid_px")])
             print(f"{m:10s} {tr:10s} {q:18.3f} {c:15.3f} {c / base:22.3f}")
-    print("targets (full, extracted): footprint <= 1.0 px, cuboid <= 1.5 px")
+    print("true cam: the true camera (the floor: track error alone); targets (full, vs the true camera): footprint <= 1.0 px, cuboid <= 1.5 px")
+
+
+# -- focal length unknown ---------------------------------------------------------------------
+
+
+def bench_unknown_focal(seeds: int) -> None:
+    """Distortion-free cameras with f 700-1600 px, pitch 8-35 deg, height 4-15 m: K given vs K estimated."""
+    names = ("K known", "K unknown", "nominal f", "true cam")
+    err = {(m, tr, k): [] for m in names for tr in ("true", "extracted") for k in ("quad_px", "cuboid_px")}
+    f_err, within_2sigma, refused = [], 0, 0
+    t0 = time.perf_counter()
+    for seed in range(seeds):
+        rng = np.random.default_rng(2000 + seed)
+        K, dist, R, t = make_camera(rng, focal_px=(700.0, 1600.0), pitch_deg=(8.0, 35.0), height_m=(4.0, 15.0), distorted=False)
+        lens = LensModel(K, dist)
+        Hg = make_plate(rng)
+        corr = make_correspondences(rng, lens, R, t, Hg)
+        truth = make_vehicles(rng, lens, R, t)
+        noisy = extraction_noise(rng, truth)
+        known = calibrate_points(corr, Hg, lens, SIZE)
+        ref = label_states(truth, FrameGeometry(replace(known, R=R, t=t)), 0.0, 0.0, CLASSES)
+        try:
+            unknown = calibrate_points(corr, Hg, None, SIZE)
+        except ValueError as exc:
+            refused += 1
+            print(f"seed {seed}: K-unknown calibration refused: {exc}")
+            continue
+        e = unknown.K[0, 0] / K[0, 0] - 1.0
+        f_err.append(e)
+        within_2sigma += int(abs(unknown.K[0, 0] - K[0, 0]) <= 2 * unknown.focal_sigma_px)
+        nominal = calibrate_points(corr, Hg, LensModel(np.array([[1000.0, 0, 639.5], [0, 1000.0, 359.5], [0, 0, 1]]), dist), SIZE)
+        for m, cal in zip(names, (known, unknown, nominal, replace(known, R=R, t=t))):
+            geom = FrameGeometry(cal)
+            for tr, states in (("true", truth), ("extracted", noisy)):
+                lab = label_states(states, geom, 0.0, 0.0, CLASSES)
+                for k in ("quad_px", "cuboid_px"):
+                    err[(m, tr, k)].append(corner_errors(ref, lab, k))
+    dt = time.perf_counter() - t0
+    fe = 100 * np.abs(f_err)
+    print(f"\n== focal length unknown: {seeds} distortion-free cameras (f 700-1600 px, pitch 8-35 deg, height 4-15 m, "
+          f"principal point up to 8 px off centre), 13 points, 1 px noise, one 30 px mis-click ({dt:.1f} s)")  # fmt: skip
+    print(f"K-unknown f error: mean |e| {fe.mean():.2f}%, max |e| {fe.max():.2f}%; true f within 2 sigma in {within_2sigma}/{len(f_err)}; "
+          f"refused {refused}/{seeds}")  # fmt: skip
+    print(f"{'method':10s} {'tracks':10s} {'footprint RMSE px':>18s} {'cuboid RMSE px':>15s} {'cuboid ratio vs K known':>24s}")
+    for tr in ("true", "extracted"):
+        base = rmse(err[("K known", tr, "cuboid_px")])
+        for m in names:
+            q, c = rmse(err[(m, tr, "quad_px")]), rmse(err[(m, tr, "cuboid_px")])
+            print(f"{m:10s} {tr:10s} {q:18.3f} {c:15.3f} {c / base:24.3f}")
+    print("nominal f: K given as f = 1000 px at the image centre (a guess instead of the estimate)")
 
 
 # -- time interpolation ---------------------------------------------------------------------
@@ -325,6 +383,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.seeds > 0:
         bench_calibration(args.seeds)
+        bench_unknown_focal(args.seeds)
         bench_interpolation()
     for c in args.capture:
         bench_capture(c, args.tracks)

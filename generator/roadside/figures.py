@@ -81,9 +81,12 @@ def plot_calibration(
             ax.plot([picked[i, 0], tip[0]], [picked[i, 1], tip[1]], "-", color="cyan", lw=1)
             ax.annotate(str(i), picked[i], xytext=(6, -6), textcoords="offset points", color=col, fontsize=8)
         ax.set_title(title)
+    a = calib.angles
+    focal = f"f {calib.K[0, 0]:.0f} +- {calib.focal_sigma_px:.0f} px (estimated)" if calib.focal_estimated else f"f {calib.K[0, 0]:.0f} px"
     axes[1].text(
         0.01, 0.02,
-        f"RMS {np.sqrt(np.mean(calib.residuals[calib.inliers] ** 2)):.2f} px, outliers {np.flatnonzero(~calib.inliers).tolist()}",
+        f"RMS {np.sqrt(np.mean(calib.residuals[calib.inliers] ** 2)):.2f} px, outliers {np.flatnonzero(~calib.inliers).tolist()}; "
+        f"camera height {a.height_m:.2f} m, pitch {np.degrees(a.pitch_rad):.1f} deg, {focal}",
         transform=axes[1].transAxes, color="white", backgroundcolor="black", fontsize=9,
     )  # fmt: skip
     fig.tight_layout()

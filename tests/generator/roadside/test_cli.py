@@ -56,8 +56,9 @@ def test_calibrate_command_names_the_bad_rows(tmp_path, capsys):
 def test_calibrate_command_prints_the_estimated_focal_length(tmp_path, capsys):
     _, _, _, corr = pinhole_scene(np.random.default_rng(4), 1100.0, 20.0)
     spec = _write_spec(tmp_path, corr, known_k=False)
-    assert main(["calibrate", str(spec), "--no-figure", "--out", str(tmp_path / "out")]) == 0
+    assert main(["calibrate", str(spec), "--out", str(tmp_path / "out")]) == 0
     text = capsys.readouterr().out
+    assert (tmp_path / "out" / "calibration.png").stat().st_size > 10_000
     line = next(x for x in text.splitlines() if x.startswith("estimated focal length"))
     f, sigma = float(line.split()[3]), float(line.split()[5])
     assert abs(f - 1100.0) < max(4 * sigma, 1.0) and 0 < sigma < 30
