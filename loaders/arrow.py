@@ -132,8 +132,10 @@ def ragged_to_numpy(arr: pa.Array) -> tuple[np.ndarray, np.ndarray]:
 def binary_buffers(arr: pa.Array) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A binary array as ``(data uint8 (total,), offsets int64 (n + 1,), valid bool (n,))``.
 
-    ``data`` is a writable copy, so tensors made from its slices own no Arrow memory
-    and raise no read-only warning.
+    ``data`` is a writable view of the Arrow buffer when Arrow allocated it (what a
+    row-group read gives: no copy of the encoded images), else a writable copy, so
+    tensors made from its slices raise no read-only warning. It shares the block's
+    memory: hand slices to readers (the decoder), clone what leaves the block.
     """
     if pa.types.is_large_binary(arr.type):
         off_dtype = np.int64
@@ -145,5 +147,9 @@ def binary_buffers(arr: pa.Array) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     bufs = arr.buffers()
     off = np.frombuffer(bufs[1], dtype=off_dtype, count=arr.offset + n + 1)[arr.offset :].astype(np.int64)
     lo, hi = int(off[0]), int(off[-1])
-    data = np.frombuffer(bufs[2], dtype=np.uint8, count=hi)[lo:hi].copy() if hi > lo else np.zeros(0, np.uint8)
+    if hi <= lo:
+        return np.zeros(0, np.uint8), off - lo, valid_mask(arr)
+    data = np.frombuffer(bufs[2], dtype=np.uint8, count=hi)[lo:hi]
+    if not data.flags.writeable:
+        data = data.copy()
     return data, off - lo, valid_mask(arr)

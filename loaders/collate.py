@@ -58,22 +58,39 @@ def _unpack_targets(packed: list) -> TargetList:
     return targets
 
 
+def _channels_last(im: torch.Tensor) -> bool:
+    """A ``(C, H, W)`` view of ``(H, W, C)`` memory, the layout ``decode_jpeg`` and PIL produce."""
+    return im.permute(1, 2, 0).is_contiguous() and not im.is_contiguous()
+
+
 def _stack(images: list[torch.Tensor]) -> torch.Tensor:
     plain = [im.as_subclass(torch.Tensor) for im in images]
+    # decoders hand out (C, H, W) views of (H, W, C) memory: stacking those as (B, H, W, C)
+    # is a plain copy, while a (B, C, H, W)-contiguous batch would transpose every pixel
+    # (about 3x the cost of the copy); the batch keeps the channels-last layout instead
+    hwc = all(_channels_last(im) for im in plain)
+    if hwc:
+        plain = [im.permute(1, 2, 0) for im in plain]
     if get_worker_info() is None:
-        return torch.stack(plain)
-    # in a worker, stack straight into shared memory (one copy instead of two), as default_collate does
-    numel = sum(im.numel() for im in plain)
-    storage = plain[0]._typed_storage()._new_shared(numel, device=plain[0].device)
-    out = plain[0].new(storage).resize_(len(plain), *plain[0].shape)
-    return torch.stack(plain, out=out)
+        out = torch.stack(plain)
+    else:
+        # in a worker, stack straight into shared memory (one copy instead of two), as default_collate does
+        numel = sum(im.numel() for im in plain)
+        storage = plain[0]._typed_storage()._new_shared(numel, device=plain[0].device)
+        out = plain[0].new(storage).resize_(len(plain), *plain[0].shape)
+        torch.stack(plain, out=out)
+    return out.permute(0, 3, 1, 2) if hwc else out
 
 
 def collate_frames(batch: Sequence[tuple[Any, dict]]) -> tuple[torch.Tensor | list | None, list[dict]]:
     """``[(image, target), ...] -> (images, targets)``.
 
     ``images`` is a ``(B, C, H, W)`` tensor when every image has the same shape,
-    else the list of images (what torchvision detectors take); None in labels-only
+    else the list of images (what torchvision detectors take). Decoded frames are
+    ``(C, H, W)`` views of ``(H, W, C)`` memory, and the batch keeps that layout
+    (``images.is_contiguous(memory_format=torch.channels_last)``: what convolutions
+    take as is; ``.contiguous()`` gives ``(B, C, H, W)`` memory); images of any other
+    layout are stacked ``(B, C, H, W)``-contiguous. None in labels-only
     mode; the list of encoded ``(bytes,)`` tensors with ``decode=False``.
     ``targets`` is the list of target dicts, unchanged (a :class:`TargetList`,
     which crosses from DataLoader workers in one piece).

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, IterableDataset, Sampler, get_worker_info
 
-from truebox.loaders.frames import REQUIRED_COLUMNS, FrameBlock, ObjectFilter, columns_for
+from truebox.loaders.frames import REQUIRED_COLUMNS, FrameBlock, ObjectFilter, check_downscale, columns_for, torchvision_mode
 from truebox.loaders.shards import SHARD_NAME, ShardIndex, ShardReader, resolve_shards
 from truebox.schemas import coco as C
 from truebox.schemas import frames as F
@@ -58,6 +58,7 @@ class _FrameSource:
         object_filter: ObjectFilter | None,
         image_mode: str,
         max_open_files: int,
+        downscale: int,
     ):
         paths = resolve_shards(source, split)
         self.index = ShardIndex.from_footers(paths, REQUIRED_COLUMNS)
@@ -68,6 +69,10 @@ class _FrameSource:
             raise ValueError("transforms need decoded images: use decode=True and images=True")
         if images and F.IMAGE not in self.index.schema.names:
             raise ValueError(f"{paths[0]}: the shard has no image column (use images=False for labels only)")
+        self.downscale = check_downscale(downscale)
+        if self.downscale != 1 and not self.decode:
+            raise ValueError("downscale decodes at reduced resolution: use decode=True and images=True")
+        torchvision_mode(image_mode)
         self.transforms = transforms
         self.object_filter = object_filter
         self.image_mode = image_mode
@@ -79,12 +84,12 @@ class _FrameSource:
         return FrameBlock.from_table(table, self.index.describe(g), self.object_filter, self.image_dir)
 
     def _sample(self, block: FrameBlock, r: int) -> tuple[Any, dict]:
-        target = block.target(r)
+        target = block.target(r, self.downscale)
         if not self.images:
             return None, target
         if not self.decode:
-            return block.encoded(r), target
-        image = block.image(r, self.image_mode)
+            return block.encoded(r).clone(), target
+        image = block.image(r, self.image_mode, self.downscale)
         if self.transforms is not None:
             image, target = self.transforms(image, target)
         return image, target
@@ -102,6 +107,9 @@ class FrameDataset(_FrameSource, Dataset):
         images: read the image column at all (False: labels only, image is None).
         object_filter: objects to keep (all fields consistently).
         image_mode: ``'RGB'`` (3 channels), ``'GRAY'`` or ``'UNCHANGED'``.
+        downscale: 1, 2, 4 or 8: decode at ``1 / downscale`` resolution with libjpeg's
+            scaled IDCT (far cheaper than a full decode and a resize), labels and
+            ``camera_K`` scaled to match (see :mod:`truebox.loaders.frames`).
         cache_row_groups: decoded row groups kept per process.
         max_open_files: shard files kept open per process.
     """
@@ -116,12 +124,14 @@ class FrameDataset(_FrameSource, Dataset):
         images: bool = True,
         object_filter: ObjectFilter | None = None,
         image_mode: str = "RGB",
+        downscale: int = 1,
         cache_row_groups: int = 2,
         max_open_files: int = 8,
     ):
         super().__init__(
             source, split, transforms=transforms, decode=decode, images=images,
             object_filter=object_filter, image_mode=image_mode, max_open_files=max_open_files,
+            downscale=downscale,
         )  # fmt: skip
         if cache_row_groups < 1:
             raise ValueError(f"cache_row_groups must be >= 1, got {cache_row_groups}")
@@ -210,7 +220,7 @@ class FrameStream(_FrameSource, IterableDataset):
 
     Args:
         source, split, transforms, decode, images, object_filter, image_mode,
-        max_open_files: as :class:`FrameDataset`.
+        downscale, max_open_files: as :class:`FrameDataset`.
         shuffle: shuffle at all.
         seed: base seed.
         buffer_size: shuffle buffer (0 or 1: no buffer).
@@ -230,6 +240,7 @@ class FrameStream(_FrameSource, IterableDataset):
         images: bool = True,
         object_filter: ObjectFilter | None = None,
         image_mode: str = "RGB",
+        downscale: int = 1,
         shuffle: bool = True,
         seed: int = 0,
         buffer_size: int = 256,
@@ -241,6 +252,7 @@ class FrameStream(_FrameSource, IterableDataset):
         super().__init__(
             source, split, transforms=transforms, decode=decode, images=images,
             object_filter=object_filter, image_mode=image_mode, max_open_files=max_open_files,
+            downscale=downscale,
         )  # fmt: skip
         if buffer_size < 0:
             raise ValueError(f"buffer_size must be >= 0, got {buffer_size}")

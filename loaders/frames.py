@@ -30,6 +30,16 @@ per-frame
     ``camera_K (3, 3)``, ``camera_R (3, 3)``, ``camera_t (3,)``, ``camera_distortion (k,)``
     (float64) and ``camera_fisheye`` (bool) when the shard has a camera. The camera is
     not changed by image transforms.
+
+Reduced-resolution decode (``downscale`` s in 1, 2, 4, 8) decodes the JPEG with
+libjpeg's scaled IDCT (each 8 x 8 block straight to 8/s x 8/s pixels, through
+Pillow's ``draft``) into a ``ceil(H / s) x ceil(W / s)`` image whose pixel ``j``
+covers the stored pixels ``[s j, s j + s)``. Every pixel label is divided by s
+exactly (boxes, quads, quad points, cuboids: what ``v2.Resize`` does to the same
+output size when s divides the frame size), the canvases are the decoded size, and
+``camera_K`` is rescaled to the decoded pixels (``diag(1/s, 1/s, 1) @ K``), so the
+labels are still the projections through the target's camera. Object filters
+(``min_box_px``) are applied in the stored pixels.
 """
 
 from __future__ import annotations
@@ -53,6 +63,7 @@ _SPECIAL = (F.OBJ_CLASS, F.OBJ_TRACK_ID, F.OBJ_BBOX_XYXY, F.OBJ_QUAD_PX, F.OBJ_C
 
 BOXES = "boxes"
 QUADS = "quads"
+DOWNSCALES = (1, 2, 4, 8)  # libjpeg's scaled IDCT sizes
 QUAD_POINTS = "quad_points"
 CUBOIDS = "cuboids"
 LABELS = "labels"
@@ -252,15 +263,19 @@ class FrameBlock:
 
     # -- per row ------------------------------------------------------------------
 
-    def canvas_size(self, r: int) -> tuple[int, int]:
-        """``(height, width)`` of row ``r``'s frame."""
+    def canvas_size(self, r: int, downscale: int = 1) -> tuple[int, int]:
+        """``(height, width)`` of row ``r``'s frame, decoded at ``1 / downscale`` (sizes rounded up)."""
         try:
-            return int(self.columns[F.HEIGHT][r]), int(self.columns[F.WIDTH][r])
+            h, w = int(self.columns[F.HEIGHT][r]), int(self.columns[F.WIDTH][r])
         except KeyError:
             raise ValueError(f"{self.source}: the shard has no {F.WIDTH}/{F.HEIGHT} columns") from None
+        return -(-h // downscale), -(-w // downscale)
 
     def encoded(self, r: int) -> torch.Tensor:
-        """JPEG of row ``r`` as a ``(bytes,)`` uint8 tensor (from the file named by ``image.path`` if bytes are null)."""
+        """JPEG of row ``r`` as a ``(bytes,)`` uint8 tensor (from the file named by ``image.path`` if bytes are null).
+
+        Embedded bytes are a view of the block's memory: clone them to keep or change them.
+        """
         if self.jpeg is not None:
             data, off, valid = self.jpeg
             if valid[r] and off[r + 1] > off[r]:
@@ -276,17 +291,24 @@ class FrameBlock:
         except OSError as e:
             raise ValueError(f"{self.source}, row {r}: cannot read image file {path} ({e})") from e
 
-    def image(self, r: int, mode: str = "RGB") -> tv_tensors.Image:
-        """Row ``r``'s frame as a ``(3, H, W)`` uint8 image, decoded with ``torchvision.io.decode_jpeg``."""
+    def image(self, r: int, mode: str = "RGB", downscale: int = 1) -> tv_tensors.Image:
+        """Row ``r``'s frame as a ``(3, H, W)`` uint8 image (``(3, ceil(H / s), ceil(W / s))`` with ``downscale`` s).
+
+        Full resolution is decoded by ``torchvision.io.decode_jpeg`` (libjpeg-turbo),
+        a reduced one by libjpeg's scaled IDCT (:func:`decode_jpeg_scaled`).
+        """
         data = self.encoded(r)
         try:
-            img = decode_jpeg(data, mode=torchvision_mode(mode))
-        except RuntimeError as e:
+            if downscale == 1:
+                img = decode_jpeg(data, mode=torchvision_mode(mode))
+            else:
+                img = decode_jpeg_scaled(data, downscale, mode)
+        except (RuntimeError, ValueError, OSError) as e:
             raise ValueError(f"{self.source}, row {r} (frame {self.frame_id(r)}): cannot decode the JPEG ({e})") from e
-        if F.WIDTH in self.columns and img.shape[-2:] != self.canvas_size(r):
+        if F.WIDTH in self.columns and img.shape[-2:] != self.canvas_size(r, downscale):
             raise ValueError(
-                f"{self.source}, row {r} (frame {self.frame_id(r)}): the JPEG is {tuple(img.shape[-2:])} (H, W), "
-                f"the row says {self.canvas_size(r)}"
+                f"{self.source}, row {r} (frame {self.frame_id(r)}): the JPEG decodes to {tuple(img.shape[-2:])} (H, W)"
+                f"{f' at 1/{downscale}' if downscale != 1 else ''}, the row says {self.canvas_size(r, downscale)}"
             )
         return tv_tensors.Image(img)
 
@@ -294,22 +316,27 @@ class FrameBlock:
         f = self.columns.get(F.FRAME)
         return int(f[r]) if f is not None else "?"
 
-    def target(self, r: int) -> dict:
-        """Row ``r``'s labels (see the module docstring for keys, shapes and dtypes)."""
+    def target(self, r: int, downscale: int = 1) -> dict:
+        """Row ``r``'s labels (see the module docstring for keys, shapes and dtypes).
+
+        ``downscale`` s: pixel labels, canvases and ``camera_K`` for the frame decoded at 1/s.
+        """
         lo, hi = int(self.obj_offsets[r]), int(self.obj_offsets[r + 1])
-        canvas = self.canvas_size(r)
+        canvas = self.canvas_size(r, downscale)
         objects = self.objects
-        out: dict = {
-            BOXES: tv_tensors.BoundingBoxes(
-                torch.from_numpy(objects[F.OBJ_BBOX_XYXY][lo:hi].copy()), format="XYXY", canvas_size=canvas
-            ),
-        }
+
+        def pixels(name: str) -> torch.Tensor:
+            # a new array either way (a tensor must not share the block's memory); /2, /4, /8 are exact
+            arr = objects[name][lo:hi]
+            return torch.from_numpy(arr * np.float32(1.0 / downscale) if downscale != 1 else arr.copy())
+
+        out: dict = {BOXES: tv_tensors.BoundingBoxes(pixels(F.OBJ_BBOX_XYXY), format="XYXY", canvas_size=canvas)}
         if F.OBJ_QUAD_PX in objects:
-            quads = torch.from_numpy(objects[F.OBJ_QUAD_PX][lo:hi].reshape(-1, 8).copy())
+            quads = pixels(F.OBJ_QUAD_PX).reshape(-1, 8)
             out[QUADS] = tv_tensors.BoundingBoxes(quads, format="XYXYXYXY", canvas_size=canvas, clamping_mode=None)
             out[QUAD_POINTS] = tv_tensors.KeyPoints(quads.reshape(-1, 4, 2).clone(), canvas_size=canvas)
         if F.OBJ_CUBOID_PX in objects:
-            out[CUBOIDS] = tv_tensors.KeyPoints(torch.from_numpy(objects[F.OBJ_CUBOID_PX][lo:hi].copy()), canvas_size=canvas)
+            out[CUBOIDS] = tv_tensors.KeyPoints(pixels(F.OBJ_CUBOID_PX), canvas_size=canvas)
         out[LABELS] = torch.from_numpy(self.labels[lo:hi].copy())
         out[TRACK_IDS] = torch.from_numpy(objects[F.OBJ_TRACK_ID][lo:hi].copy())
         if self.scalar_names:
@@ -326,7 +353,10 @@ class FrameBlock:
         if self.camera:
             cam = self.camera
             d_off = cam["distortion_offsets"]
-            out["camera_K"] = torch.from_numpy(cam["K"][r].copy())
+            K = cam["K"][r].copy()
+            if downscale != 1:
+                K[:2] /= downscale
+            out["camera_K"] = torch.from_numpy(K)
             out["camera_R"] = torch.from_numpy(cam["R"][r].copy())
             out["camera_t"] = torch.from_numpy(cam["t"][r].copy())
             out["camera_distortion"] = torch.from_numpy(cam["distortion"][d_off[r] : d_off[r + 1]].copy())
@@ -354,6 +384,56 @@ CAMERA_PREFIX = "camera_"
 def object_keys(target: dict) -> list[str]:
     """Keys of a target that hold one entry per object (everything but the frame and camera keys)."""
     return [k for k in target if k not in FRAME_KEYS and not k.startswith(CAMERA_PREFIX)]
+
+
+def check_downscale(downscale: int) -> int:
+    if downscale not in DOWNSCALES:
+        raise ValueError(f"downscale {downscale!r}: expected one of {DOWNSCALES} (libjpeg's scaled IDCT)")
+    return int(downscale)
+
+
+def decode_jpeg_scaled(data: torch.Tensor, downscale: int, mode: str = "RGB") -> torch.Tensor:
+    """A JPEG decoded at ``1 / downscale`` by libjpeg's scaled IDCT (no full-size image is made).
+
+    Args:
+        data: ``(bytes,)`` uint8, the encoded JPEG.
+        downscale: 1, 2, 4 or 8.
+        mode: ``'RGB'``, ``'GRAY'`` (luma only, the chroma is never decoded) or ``'UNCHANGED'``.
+
+    Returns:
+        ``(C, ceil(H / s), ceil(W / s))`` uint8, a view of ``(H', W', C)`` memory
+        like ``decode_jpeg``'s output. Output pixel ``j`` covers stored pixels ``[s j, s j + s)``.
+
+    Raises:
+        ValueError: not a baseline/progressive JPEG Pillow can draft, or too small for the scale.
+    """
+    import io
+
+    try:
+        from PIL import Image
+    except ImportError:
+        raise ImportError("reduced-resolution decoding needs Pillow (installed with torchvision: pip install pillow)") from None
+
+    check_downscale(downscale)
+    pil_mode = {"RGB": "RGB", "GRAY": "L", "UNCHANGED": None}.get(mode.upper(), False)
+    if pil_mode is False:
+        raise ValueError(f"image mode {mode!r}: expected 'RGB', 'GRAY' or 'UNCHANGED'")
+    im = Image.open(io.BytesIO(memoryview(data.numpy())))
+    if im.format != "JPEG":
+        raise ValueError(f"expected a JPEG, got {im.format}")
+    w, h = im.size
+    want = (-(-w // downscale), -(-h // downscale))
+    # Pillow picks the largest scale whose image is at least the size asked for
+    im.draft(pil_mode or im.mode, (max(w // downscale, 1), max(h // downscale, 1)))
+    if im.size != want:
+        raise ValueError(f"a {w} x {h} JPEG cannot be decoded at 1/{downscale} (got {im.size[0]} x {im.size[1]})")
+    if pil_mode is not None and im.mode != pil_mode:
+        im = im.convert(pil_mode)
+    elif pil_mode is None and im.mode not in ("L", "RGB"):
+        im = im.convert("RGB")
+    channels = 1 if im.mode == "L" else 3
+    flat = torch.frombuffer(bytearray(im.tobytes()), dtype=torch.uint8)
+    return flat.view(want[1], want[0], channels).permute(2, 0, 1)
 
 
 def torchvision_mode(mode: str):

@@ -53,3 +53,15 @@ def test_targets_cross_processes_as_the_same_tv_tensors(dataset_dir):
                 assert a[k] == b[k]
         assert b["quads"].format == tv_tensors.BoundingBoxFormat.XYXYXYXY and b["boxes"].canvas_size == a["boxes"].canvas_size
         assert b["quads"].clamping_mode is None and b["cuboids"].canvas_size == a["cuboids"].canvas_size
+
+
+def test_decoded_batches_keep_the_decoders_channels_last_memory(dataset_dir):
+    ds = FrameDataset(dataset_dir[0], "train")
+    batch = [ds[i] for i in range(4)]
+    images, _ = collate_frames(batch)
+    assert images.shape == (4, 3, 96, 128)
+    assert images.is_contiguous(memory_format=torch.channels_last) and not images.is_contiguous()
+    assert torch.equal(images, torch.stack([b[0].as_subclass(torch.Tensor).contiguous() for b in batch]))
+    # images of (C, H, W) memory (after most transforms) stack as (C, H, W) memory
+    images, _ = collate_frames([(b[0].contiguous(), b[1]) for b in batch])
+    assert images.is_contiguous() and torch.equal(images, torch.stack([b[0].contiguous() for b in batch]))

@@ -117,3 +117,15 @@ def test_rank_arguments_are_checked(dataset_dir):
         len(FrameStream(folder, "train", rank=2, world_size=2))
     with pytest.raises(ValueError, match="both rank and world_size"):
         FrameStream(folder, "train", rank=0)
+
+
+def test_worker_batches_arrive_in_shared_channels_last_memory_with_their_targets(dataset_dir):
+    folder, rows = dataset_dir
+    ds = FrameDataset(folder, "train", downscale=2)
+    dl = DataLoader(ds, batch_size=4, num_workers=1, collate_fn=collate_frames)
+    images, targets = next(iter(dl))
+    assert images.shape == (4, 3, 48, 64) and images.is_contiguous(memory_format=torch.channels_last)
+    for k in range(4):
+        image, target = ds[k]
+        assert torch.equal(images[k], image.as_subclass(torch.Tensor))
+        assert torch.equal(targets[k]["boxes"], target["boxes"]) and targets[k]["boxes"].canvas_size == (48, 64)
