@@ -39,12 +39,18 @@ def format_report(calib) -> str:
     ]
     f_h = calib.focal_from_h_px
     if calib.focal_estimated:
+        spread = f" +- {calib.focal_sigma_px:.1f} px (1 sigma;" if np.isfinite(calib.focal_sigma_px) else " px (not refined;"
         lines.append(
-            f"estimated focal length {calib.K[0, 0]:.1f} +- {calib.focal_sigma_px:.1f} px (1 sigma; closed form from the homography "
-            f"{f_h:.1f} px), principal point at the image centre ({calib.K[0, 2]:.1f}, {calib.K[1, 2]:.1f}), no distortion"
+            f"estimated focal length {calib.K[0, 0]:.1f}{spread} closed form from the homography {f_h:.1f} px), "
+            f"principal point at the image centre ({calib.K[0, 2]:.1f}, {calib.K[1, 2]:.1f}), no distortion"
         )
     else:
         lines.append(f"focal fx {calib.K[0, 0]:.1f} px; from the homography alone {f_h:.1f} px")
+    if calib.focal_estimated and (inl.mean() < 0.8 or np.sqrt(np.mean(calib.pose_residuals_px[inl] ** 2)) > 3.0):
+        lines.append(
+            "warning: many points disagree with a distortion-free camera centred on the image; if the lens distorts, "
+            "give roadside.intrinsics and roadside.distortion"
+        )
     if not calib.focal_estimated and np.isfinite(f_h) and abs(f_h / calib.K[0, 0] - 1.0) > 0.1:
         lines.append(
             f"warning: the points imply a focal length {100 * (f_h / calib.K[0, 0] - 1):+.0f}% off roadside.intrinsics.fx; "

@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from truebox.generator.cli import main
+from truebox.generator.geometry import apply_homography
+from truebox.generator.roadside.lens import LensModel
 
 from .test_calibration import _correspondences
-from ._camera import DIST, K, PX_PER_M, SIZE, pinhole_scene
+from ._camera import DIST, H_GROUND_FROM_PLATE, K, PX_PER_M, SIZE, pinhole_scene
 
 
 def _write_spec(tmp_path, corr, known_k=True):
@@ -65,3 +67,13 @@ def test_calibrate_command_prints_the_estimated_focal_length(tmp_path, capsys):
     assert "principal point at the image centre (639.5, 359.5)" in line and "focal fx" not in text
     saved = json.loads((tmp_path / "out" / "calibration.json").read_text())
     assert saved["focal_estimated"] is True and saved["K"][0][0] == pytest.approx(f, abs=0.1)
+
+
+def test_calibrate_command_warns_when_an_unknown_k_meets_a_distorting_lens(tmp_path, capsys):
+    K_, R, t, corr = pinhole_scene(np.random.default_rng(6), 1000.0, 18.0)
+    ground = np.column_stack([apply_homography(H_GROUND_FROM_PLATE, corr[:, :2]), np.zeros(len(corr))])
+    corr[:, 2:] = LensModel(K_, DIST).project(ground @ R.T + t)  # points over the whole frame, barrel distortion
+    spec = _write_spec(tmp_path, corr, known_k=False)
+    assert main(["calibrate", str(spec), "--no-figure"]) == 0
+    out = capsys.readouterr().out
+    assert "estimated focal length" in out and "warning: many points disagree with a distortion-free camera" in out
