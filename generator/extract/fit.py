@@ -251,7 +251,7 @@ class OrientedBoxFitter:
         max_background_ncc: float = 0.6,
         background_tolerance: float = 12.0,
         inlier_threshold: float = 1.5,
-        shadow_ratio: tuple[float, float] = (0.3, 0.9),
+        shadow_ratio: tuple[float, float] = (0.3, 0.95),
         stable_area: float = 0.08,
         mask_grow_px: int = 0,
         size_frames: int = 30,
@@ -578,7 +578,7 @@ class OrientedBoxFitter:
         src_img, src_bg = self._colour if self._colour is not None else (gray, bg)
         img = cv2.warpAffine(src_img, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         back = cv2.warpAffine(src_bg, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-        cand, ratio = _shadow_pixels(img, back, self.shadow_ratio)
+        cand, ratio = _shadow_pixels(img, back, self.shadow_ratio, _ground_gain(img, back, fg))
         return fg, cand & (fg >= 0.5), ratio
 
     def shadow_ratio_estimate(self) -> float | None:
@@ -628,18 +628,117 @@ class OrientedBoxFitter:
         if tpl.fg_count < 1:
             return tpl.coarse
         coverage = tpl.fg_sum / tpl.fg_count
+        trimmed = (False, False, False, False)
         k = self.shadow_ratio_estimate()
         if k is not None:
             often = tpl.cand_sum >= 0.5 * tpl.fg_count
             mean_ratio = tpl.ratio_sum / np.maximum(tpl.cand_sum, 1.0)
             # penumbra pixels are lighter than the umbra: the band reaches further up than down
-            shadow = often & (mean_ratio >= k - self.shadow_band) & (mean_ratio <= k + 2.0 * self.shadow_band)
-            coverage = np.where(shadow, 0.0, coverage)
+            shadow = often & (mean_ratio >= k - self.shadow_band) & (mean_ratio <= max(k + 2.0 * self.shadow_band, 1.0 - self.shadow_band))
+            coverage, trimmed = _trim_cast_shadow(coverage, _attached_to_outside(shadow, coverage < 0.5))
         coverage = np.where(_follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr), 0.0, coverage)
-        body = body_from_coverage(coverage, angle_rad, tpl.chip)
+        body = body_from_coverage(coverage, angle_rad, tpl.chip, inward=trimmed)
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
+
+
+def _trim_cast_shadow(coverage: np.ndarray, shadow: np.ndarray) -> tuple[np.ndarray, tuple[bool, bool, bool, bool]]:
+    """Remove a cast shadow from one end and one side of a body's coverage map.
+
+    ``shadow`` marks shadow-like pixels (see :meth:`OrientedBoxFitter._estimate_body`).
+    The sun casts a vehicle's shadow beyond its outline on at most one end and one
+    side; a dark rim of the body itself looks alike on every side. So on each of the
+    four sides the depth of the shadow-like band inward from the coverage edge is
+    measured (median over the central half of the lines), and only the excess over
+    the opposite side's depth is shadow: it is cut from the map on that side.
+
+    Args:
+        coverage: ``(h, w)`` soft foreground map in the body-aligned template frame
+            (columns along the body, rows across).
+        shadow: ``(h, w)`` bool.
+    Returns:
+        ``(coverage, trimmed)``: the map with the shadow bands cleared, and which
+        sides were cut, in the order (low column, high column, low row, high row).
+    """
+    cov = np.asarray(coverage, dtype=np.float64).copy()
+    core = cov >= 0.5
+    rows = np.flatnonzero(core.any(axis=1))
+    cols = np.flatnonzero(core.any(axis=0))
+    if rows.size < 4 or cols.size < 4:
+        return cov, (False, False, False, False)
+
+    def runs(mask: np.ndarray, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        # per line (row of ``mask``): first/last covered index and the shadow run inward from each
+        lo = np.full(lines.size, -1)
+        hi = np.full(lines.size, -1)
+        run_lo = np.zeros(lines.size, int)
+        run_hi = np.zeros(lines.size, int)
+        for n, i in enumerate(lines):
+            on = np.flatnonzero(mask[0][i])
+            if on.size == 0:
+                continue
+            lo[n], hi[n] = on[0], on[-1]
+            sh = mask[1][i, lo[n] : hi[n] + 1]
+            run_lo[n], run_hi[n] = _edge_run(sh), _edge_run(sh[::-1])
+        return lo, hi, run_lo, run_hi
+
+    def central(idx: np.ndarray) -> np.ndarray:
+        span = idx[-1] - idx[0]
+        return idx[np.abs(idx - 0.5 * (idx[0] + idx[-1])) <= 0.25 * span]
+
+    trimmed = [False, False, False, False]
+    for axis in (0, 1):  # 0: along the rows (column ends), 1: along the columns (row sides)
+        m = (core, shadow) if axis == 0 else (core.T, shadow.T)
+        lines = central(rows if axis == 0 else cols)
+        _, _, run_lo, run_hi = runs(m, lines)
+        d_lo, d_hi = float(np.median(run_lo)), float(np.median(run_hi))
+        excess_lo, excess_hi = int(round(d_lo - d_hi)), int(round(d_hi - d_lo))
+        all_lines = np.arange(m[0].shape[0])
+        lo, hi, r_lo, r_hi = runs(m, all_lines)
+        target = cov if axis == 0 else cov.T  # a view: writes go to cov
+        for side, excess in ((0, excess_lo), (1, excess_hi)):
+            if excess < 1:
+                continue
+            trimmed[2 * axis + side] = True
+            for n in all_lines:
+                if lo[n] < 0:
+                    continue
+                if side == 0:
+                    cut = min(int(r_lo[n]), excess)
+                    if cut:
+                        target[n, : lo[n] + cut] = 0.0
+                else:
+                    cut = min(int(r_hi[n]), excess)
+                    if cut:
+                        target[n, hi[n] - cut + 1 :] = 0.0
+    return cov, tuple(trimmed)
+
+
+def _edge_run(line: np.ndarray, skip: int = 4) -> int:
+    """Depth of the run of True from the start of ``line``, which may begin up to ``skip`` pixels in (a blurred edge)."""
+    on = np.flatnonzero(line[: skip + 1])
+    if on.size == 0:
+        return 0
+    start = int(on[0])
+    off = np.flatnonzero(~line[start:])
+    return start + (int(off[0]) if off.size else line.size - start)
+
+
+def _attached_to_outside(shadow: np.ndarray, outside: np.ndarray) -> np.ndarray:
+    """The pixels of ``shadow`` reachable from ``outside`` through shadow pixels (4-connected).
+
+    A cast shadow lies on the ground next to the body; a dark part of the body
+    that looks like shadow (a window, a dark roof panel) is enclosed by body pixels.
+    """
+    region = (shadow | outside).astype(np.uint8)
+    n, lab = cv2.connectedComponents(region, connectivity=4)
+    if n < 2:
+        return np.zeros(shadow.shape, bool)
+    touch = np.zeros(n, bool)
+    touch[np.unique(lab[outside])] = True
+    touch[0] = False
+    return shadow & touch[lab]
 
 
 def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -> np.ndarray:
@@ -678,7 +777,11 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
 
 
 def body_from_coverage(
-    coverage: np.ndarray, angle_rad: float | None = None, image: np.ndarray | None = None, search_px: float = 4.0
+    coverage: np.ndarray,
+    angle_rad: float | None = None,
+    image: np.ndarray | None = None,
+    search_px: float = 4.0,
+    inward: tuple[bool, bool, bool, bool] = (False, False, False, False),
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -744,8 +847,8 @@ def body_from_coverage(
         img = cv2.remap(np.asarray(image, dtype=np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         px = img[ysel].mean(axis=0)
         py = img[:, xsel].mean(axis=1)
-        x0, x1 = _edge_near(xs, px, x0, search_px), _edge_near(xs, px, x1, search_px)
-        y0, y1 = _edge_near(ys, py, y0, search_px), _edge_near(ys, py, y1, search_px)
+        x0, x1 = _edge_near(xs, px, x0, search_px, inward[0], +1), _edge_near(xs, px, x1, search_px, inward[1], -1)
+        y0, y1 = _edge_near(ys, py, y0, search_px, inward[2], +1), _edge_near(ys, py, y1, search_px, inward[3], -1)
     if not (x1 > x0 and y1 > y0):
         return None
     xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
@@ -794,10 +897,18 @@ def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.nda
     return best
 
 
-def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float) -> float:
-    """Position of the strongest step of ``profile`` within ``search`` of ``at`` (parabolic peak), else ``at``."""
+def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float, inward_only: bool = False, inside: int = 1) -> float:
+    """Position of the strongest step of ``profile`` within ``search`` of ``at`` (parabolic peak), else ``at``.
+
+    ``inward_only``: search only on the body's side of ``at`` (``inside`` = +1: larger
+    ``t``, -1: smaller), plus one pixel: used where a cast shadow was cut from that
+    side, whose outer edge must not be taken for the body's.
+    """
     g = np.abs(np.gradient(cv2.GaussianBlur(profile.reshape(1, -1).astype(np.float32), (0, 0), 1.5).ravel()))
-    sel = np.flatnonzero(np.abs(t - at) <= search)
+    near = np.abs(t - at) <= search
+    if inward_only:
+        near &= inside * (t - at) >= -1.0
+    sel = np.flatnonzero(near)
     if sel.size < 3:
         return at
     i = sel[np.argmax(g[sel])]
@@ -842,10 +953,29 @@ def _ncc(a: np.ndarray, b: np.ndarray) -> float:
     return float((a * b).sum() / den) if den > 1e-9 else 0.0
 
 
-def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+def _ground_gain(img: np.ndarray, back: np.ndarray, fg: np.ndarray, min_pixels: int = 50) -> float:
+    """Brightness of the ground around a vehicle relative to the background plate (1: as in the plate).
+
+    A cloud shadow, vignetting or the camera's exposure scale the whole
+    neighbourhood; a vehicle's cast shadow dims that scaled ground once more by
+    the capture's one shadow factor. The gain is the median ratio image /
+    background over the chip's pixels outside the blob (``fg`` below 0.02).
+    """
+    out = np.asarray(fg) < 0.02
+    if out.sum() < min_pixels:
+        return 1.0
+    gi = img.mean(axis=2) if img.ndim == 3 else img
+    gb = back.mean(axis=2) if back.ndim == 3 else back
+    r = gi[out] / np.maximum(gb[out], 4.0)
+    return float(np.clip(np.median(r), 0.2, 5.0))
+
+
+def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float], gain: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Shadow candidates: the background dimmed by a bounded, colour-neutral factor, with no new edges.
 
-    Returns ``(candidate, ratio)``: bool ``(h, w)`` and the brightness ratio image / background.
+    Returns ``(candidate, ratio)``: bool ``(h, w)`` and the brightness ratio image /
+    background relative to the ground's ``gain`` around the vehicle (see :func:`_ground_gain`),
+    so the ratio of a cast shadow is the same under a cloud and in the sun.
     A dark, flat vehicle part passes this test too; the capture-wide shadow ratio
     (:meth:`OrientedBoxFitter.shadow_ratio_estimate`) separates the two.
 
@@ -859,7 +989,7 @@ def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float]
     """
     lo, hi = ratio
     img = np.asarray(img, dtype=np.float32)
-    back = np.asarray(back, dtype=np.float32)
+    back = np.asarray(back, dtype=np.float32) * np.float32(gain)
     if img.ndim == 3:
         r = img / np.maximum(back, 4.0)
         lum = r.mean(axis=2)
