@@ -202,8 +202,12 @@ def bench_calibration(seeds: int) -> None:
 # -- focal length unknown ---------------------------------------------------------------------
 
 
-def bench_unknown_focal(seeds: int) -> None:
-    """Distortion-free cameras with f 700-1600 px, pitch 8-35 deg, height 4-15 m: K given vs K estimated."""
+def bench_unknown_focal(seeds: int, pp_offset_px: float | None = None) -> None:
+    """Distortion-free cameras with f 700-1600 px, pitch 8-35 deg, height 4-15 m: K given vs K estimated.
+
+    ``pp_offset_px``: put the true principal point this far from the image centre (in a
+    random direction) instead of within 8 px of it, to show what the centred assumption costs.
+    """
     names = ("K known", "K unknown", "nominal f", "true cam")
     err = {(m, tr, k): [] for m in names for tr in ("true", "extracted") for k in ("quad_px", "cuboid_px")}
     f_err, within_2sigma, refused = [], 0, 0
@@ -211,6 +215,9 @@ def bench_unknown_focal(seeds: int) -> None:
     for seed in range(seeds):
         rng = np.random.default_rng(2000 + seed)
         K, dist, R, t = make_camera(rng, focal_px=(700.0, 1600.0), pitch_deg=(8.0, 35.0), height_m=(4.0, 15.0), distorted=False)
+        if pp_offset_px is not None:
+            a = rng.uniform(-np.pi, np.pi)
+            K[:2, 2] = [(SIZE[0] - 1) / 2 + pp_offset_px * np.cos(a), (SIZE[1] - 1) / 2 + pp_offset_px * np.sin(a)]
         lens = LensModel(K, dist)
         Hg = make_plate(rng)
         corr = make_correspondences(rng, lens, R, t, Hg)
@@ -236,8 +243,9 @@ def bench_unknown_focal(seeds: int) -> None:
                     err[(m, tr, k)].append(corner_errors(ref, lab, k))
     dt = time.perf_counter() - t0
     fe = 100 * np.abs(f_err)
+    pp = "up to 8 px off centre" if pp_offset_px is None else f"{pp_offset_px:g} px off centre"
     print(f"\n== focal length unknown: {seeds} distortion-free cameras (f 700-1600 px, pitch 8-35 deg, height 4-15 m, "
-          f"principal point up to 8 px off centre), 13 points, 1 px noise, one 30 px mis-click ({dt:.1f} s)")  # fmt: skip
+          f"principal point {pp}), 13 points, 1 px noise, one 30 px mis-click ({dt:.1f} s)")  # fmt: skip
     print(f"K-unknown f error: mean |e| {fe.mean():.2f}%, max |e| {fe.max():.2f}%; true f within 2 sigma in {within_2sigma}/{len(f_err)}; "
           f"refused {refused}/{seeds}")  # fmt: skip
     print(f"{'method':10s} {'tracks':10s} {'footprint RMSE px':>18s} {'cuboid RMSE px':>15s} {'cuboid ratio vs K known':>24s}")
@@ -384,6 +392,7 @@ def main() -> None:
     if args.seeds > 0:
         bench_calibration(args.seeds)
         bench_unknown_focal(args.seeds)
+        bench_unknown_focal(args.seeds, pp_offset_px=25.0)
         bench_interpolation()
     for c in args.capture:
         bench_capture(c, args.tracks)

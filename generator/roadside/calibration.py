@@ -56,7 +56,8 @@ class RoadsideCalibration:
             through the refined pose.
         condition_number: of the normalised DLT system.
         focal_from_h_px: focal length estimated from H alone (square pixels, principal
-            point from K), NaN where not observable; compare with K to sanity-check.
+            point from K), NaN where not observable; compare with K to sanity-check. With
+            ``focal_estimated`` it is the closed-form start of the joint refinement.
         correspondences: ``(n, 4)`` the rows used, [u_plate, v_plate, u_road_raw, v_road_raw].
         focal_estimated: K was not given: ``K[0, 0] = K[1, 1]`` is the estimated focal
             length, the principal point the image centre, no distortion.
