@@ -46,6 +46,12 @@ def format_report(calib) -> str:
         )
     else:
         lines.append(f"focal fx {calib.K[0, 0]:.1f} px; from the homography alone {f_h:.1f} px")
+    pitch_deg = np.degrees(a.pitch_rad)
+    if not (1.0 <= a.height_m <= 100.0) or not (0.0 < pitch_deg < 85.0):
+        lines.append(
+            f"warning: a camera {a.height_m:.2f} m above the ground pitched {pitch_deg:.1f} deg down is unusual for a roadside camera; "
+            "check the ground map's scale and orientation and the correspondences"
+        )
     if calib.focal_estimated and (inl.mean() < 0.8 or np.sqrt(np.mean(calib.pose_residuals_px[inl] ** 2)) > 3.0):
         lines.append(
             "warning: many points disagree with a distortion-free camera centred on the image; if the lens distorts, "

@@ -11,13 +11,13 @@ from .test_calibration import _correspondences
 from ._camera import DIST, H_GROUND_FROM_PLATE, K, PX_PER_M, SIZE, pinhole_scene
 
 
-def _write_spec(tmp_path, corr, known_k=True):
+def _write_spec(tmp_path, corr, known_k=True, px_per_m=PX_PER_M):
     (tmp_path / "d.mp4").write_bytes(b"")
     (tmp_path / "r.mp4").write_bytes(b"")  # undecodable: the figure gets a blank roadside panel
     doc = {
         "name": "cli",
         "drone": {"video": "d.mp4", "background": "median"},
-        "ground": {"px_per_m": PX_PER_M, "origin_px": [1000.0, 1000.0]},
+        "ground": {"px_per_m": px_per_m, "origin_px": [1000.0, 1000.0]},
         "roadside": {
             "video": "r.mp4", "image_size": list(SIZE),
             "intrinsics": {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]},
@@ -77,3 +77,11 @@ def test_calibrate_command_warns_when_an_unknown_k_meets_a_distorting_lens(tmp_p
     assert main(["calibrate", str(spec), "--no-figure"]) == 0
     out = capsys.readouterr().out
     assert "estimated focal length" in out and "warning: many points disagree with a distortion-free camera" in out
+
+
+def test_calibrate_command_warns_about_an_implausible_camera(tmp_path, capsys):
+    # A ground map ten times too fine: the same view, a camera 0.8 m up.
+    spec = _write_spec(tmp_path, _correspondences(np.random.default_rng(21)), px_per_m=10 * PX_PER_M)
+    assert main(["calibrate", str(spec), "--no-figure"]) == 0
+    out = capsys.readouterr().out
+    assert "height 0.80 m" in out and "warning: a camera 0.80 m above the ground pitched 18.0 deg down is unusual" in out
