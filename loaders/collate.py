@@ -18,26 +18,54 @@ class TargetList(list):
 
     Sent from a DataLoader worker, every tensor of every target would otherwise
     become its own shared-memory segment (a file descriptor and a few syscalls
-    each, ~30 per frame); this pickles them in-band as numpy arrays instead and
-    rebuilds the same tensors and tv_tensors on the other side.
+    each, ~30 per frame). This pickles them in-band as numpy arrays instead, one
+    array per key for the whole batch (the targets' entries concatenated), and
+    rebuilds the same tensors and tv_tensors on the other side as views of it.
     """
 
     def __reduce__(self):
+        columns = _pack_columns(self)
+        if columns is not None:
+            return _unpack_columns, columns
         return _unpack_targets, ([_pack(t) for t in self],)
+
+
+def _kind(v: Any) -> str:
+    if isinstance(v, tv_tensors.BoundingBoxes):
+        return "boxes"
+    if isinstance(v, tv_tensors.KeyPoints):
+        return "keypoints"
+    if type(v) is torch.Tensor and v.device.type == "cpu" and not v.requires_grad:
+        return "tensor"
+    return "object"
+
+
+def _meta(kind: str, v: Any):
+    if kind == "boxes":
+        return v.format.name, v.canvas_size, v.clamping_mode
+    if kind == "keypoints":
+        return v.canvas_size
+    return None
 
 
 def _pack(target: dict) -> list:
     out = []
     for k, v in target.items():
-        if isinstance(v, tv_tensors.BoundingBoxes):
-            out.append((k, "boxes", v.as_subclass(torch.Tensor).numpy(), (v.format.name, v.canvas_size, v.clamping_mode)))
-        elif isinstance(v, tv_tensors.KeyPoints):
-            out.append((k, "keypoints", v.as_subclass(torch.Tensor).numpy(), v.canvas_size))
-        elif type(v) is torch.Tensor and v.device.type == "cpu" and not v.requires_grad:
-            out.append((k, "tensor", v.numpy(), None))
+        kind = _kind(v)
+        if kind == "object":
+            out.append((k, kind, v, None))
         else:
-            out.append((k, "object", v, None))
+            out.append((k, kind, v.as_subclass(torch.Tensor).numpy(), _meta(kind, v)))
     return out
+
+
+def _wrap(kind: str, t: torch.Tensor, meta) -> Any:
+    if kind == "boxes":
+        fmt, canvas, clamping = meta
+        return tv_tensors.BoundingBoxes(t, format=fmt, canvas_size=canvas, clamping_mode=clamping)
+    if kind == "keypoints":
+        return tv_tensors.KeyPoints(t, canvas_size=meta)
+    return t
 
 
 def _unpack_targets(packed: list) -> TargetList:
@@ -45,17 +73,62 @@ def _unpack_targets(packed: list) -> TargetList:
     for items in packed:
         t = {}
         for k, kind, v, meta in items:
-            if kind == "boxes":
-                fmt, canvas, clamping = meta
-                t[k] = tv_tensors.BoundingBoxes(torch.from_numpy(v), format=fmt, canvas_size=canvas, clamping_mode=clamping)
-            elif kind == "keypoints":
-                t[k] = tv_tensors.KeyPoints(torch.from_numpy(v), canvas_size=meta)
-            elif kind == "tensor":
-                t[k] = torch.from_numpy(v) if isinstance(v, np.ndarray) else v
-            else:
-                t[k] = v
+            t[k] = v if kind == "object" else _wrap(kind, torch.from_numpy(v) if isinstance(v, np.ndarray) else v, meta)
         targets.append(t)
     return targets
+
+
+def _pack_columns(targets: Sequence[dict]) -> tuple | None:
+    """``(keys, columns)``: per key, every target's entry joined into one array; None when the targets differ in keys or types.
+
+    A column is ``(kind, data, lengths, metas)``: ``data`` the entries concatenated on their
+    first axis (``lengths`` their sizes) or stacked (0-d entries, ``lengths`` None), or the
+    list of entries for ``object`` values and entries that do not join (dtype or trailing shape).
+    """
+    if not targets:
+        return None
+    keys = tuple(targets[0])
+    if any(tuple(t) != keys for t in targets[1:]):
+        return None
+    columns = []
+    for k in keys:
+        values = [t[k] for t in targets]
+        typ = type(values[0])
+        if any(type(v) is not typ for v in values):
+            return None
+        kind = _kind(values[0])
+        if kind == "object":
+            columns.append((kind, values, None, None))
+            continue
+        metas = None
+        if kind != "tensor":
+            metas = [_meta(kind, v) for v in values]
+            values = [v.as_subclass(torch.Tensor) for v in values]  # attribute access on a tv_tensor is slow
+        if len({(v.dtype, v.device, v.requires_grad) for v in values}) != 1 or values[0].requires_grad:
+            return None
+        shapes = [v.shape for v in values]
+        if len({(len(sh), sh[1:]) for sh in shapes}) != 1:
+            columns.append((kind, [v.numpy() for v in values], "list", metas))
+        elif not shapes[0]:
+            columns.append((kind, torch.stack(values).numpy(), None, metas))
+        else:
+            columns.append((kind, torch.cat(values).numpy(), [sh[0] for sh in shapes], metas))
+    return keys, columns
+
+
+def _unpack_columns(keys: tuple, columns: list) -> TargetList:
+    per_key = []
+    for kind, data, lengths, metas in columns:
+        if kind == "object":
+            per_key.append(data)
+            continue
+        if lengths == "list":
+            parts = [torch.from_numpy(a) for a in data]
+        else:
+            whole = torch.from_numpy(data)
+            parts = whole.unbind(0) if lengths is None else whole.split(lengths)
+        per_key.append(parts if kind == "tensor" else [_wrap(kind, t, m) for t, m in zip(parts, metas)])
+    return TargetList(dict(zip(keys, entries)) for entries in zip(*per_key))
 
 
 def _channels_last(im: torch.Tensor) -> bool:

@@ -1,23 +1,42 @@
 """Throughput of the truebox loaders against bare JPEG decoding and torchvision's CocoDetection.
 
-Same frames, same DataLoader worker count and batch size for every method, one run
-(``collate_frames`` stacks images into shared memory and sends targets in one piece):
+Same frames, same DataLoader worker count and batch size for every method, one run.
+Each method runs ``--repeats`` times, interleaved (so a burst of load elsewhere on the
+machine hits every method alike); frames/s is the median pass, and the ratios are the
+medians of the per-pass ratios against the baseline of the same pass. CPU ms/frame
+(main process + workers, from ``getrusage``) is printed beside it: it is far less
+sensitive to other load than wall time.
 
-- ``bare_decode``: ``torchvision.io.decode_jpeg`` over the JPEG bytes held in memory (the floor
-  of any loader that hands out decoded frames);
+Full resolution:
+
+- ``bare_decode``: ``torchvision.io.decode_jpeg`` over the JPEG bytes held in memory,
+  batched by ``collate_frames`` (the floor of any loader that hands out decoded, batched frames);
 - ``FrameDataset`` (sequential, and shuffled one row group at a time), ``FrameStream``
-  (shuffled, buffer 256) and the labels-only mode, over the Parquet shards;
+  (shuffled, buffer 256) over the Parquet shards, ``collate_frames``;
 - ``CocoDetection`` wrapped by ``wrap_dataset_for_transforms_v2`` (+ ``PILToTensor``, so it
   hands out the same uint8 CHW tensors) over the COCO export of the same frames, with the
-  collate of torchvision's detection references (``tuple(zip(*batch))``) and, for
-  reference, with ``collate_frames``.
+  collate of torchvision's detection references (``tuple(zip(*batch))``) and with ``collate_frames``.
+
+Reduced resolution (``--downscale`` s, output ``H/s x W/s``): ``FrameStream(downscale=s)``
+(libjpeg's scaled IDCT, labels scaled) against ``CocoDetection_v2`` + ``v2.Resize`` to the
+same size (on the PIL image before ``PILToTensor``, and on the tensor after: the faster
+is the baseline), and ``FrameStream`` at full resolution + the same ``v2.Resize``.
+
+Labels only: ``FrameDataset(images=False)`` against CocoDetection's annotation path
+(``_load_image`` opens the file for its size only, no pixels decoded; the v2 wrapper builds
+``boxes``/``labels``).
+
+``--profile`` first prints where the time goes per frame (in one process, one thread):
+Parquet read, row-group conversion, target building, decode, collate and the IPC of a
+batch between a worker and the main process (worker side: pickling, moving storages to
+shared memory; main side: unpickling, mapping, freeing), for ours and CocoDetection,
+and the decode share of each.
 
 Without ``--data`` the dataset is written first with the emitter's own writers
 (``generator.emit``: frames table, ``ShardWriter``, ``CocoWriter``) from frames tiled out of
-the real VCI-DUT background plates, with random vehicles painted in. Each method runs ``--repeats``
-times, interleaved; the best pass counts. Prints frames/s and the ratios.
+the real VCI-DUT background plates, with random vehicles painted in.
 
-    .venv/bin/python scripts/bench_loaders.py --frames 400 --workers 2
+    .venv/bin/python scripts/bench_loaders.py --frames 400 --workers 2 --profile
     .venv/bin/python scripts/bench_loaders.py --data DIR --split train
 """
 
@@ -25,6 +44,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -140,10 +161,11 @@ def write_dataset(out: Path, frames: int, height: int, width: int, seed: int) ->
 
 
 class BareDecode(Dataset):
-    """The JPEG bytes in memory; ``__getitem__`` only decodes."""
+    """The JPEG bytes in memory; ``__getitem__`` only decodes (and applies ``transforms`` to the image)."""
 
-    def __init__(self, jpegs: list[torch.Tensor]):
+    def __init__(self, jpegs: list[torch.Tensor], transforms=None):
         self.jpegs = jpegs
+        self.transforms = transforms
 
     def __len__(self) -> int:
         return len(self.jpegs)
@@ -151,7 +173,36 @@ class BareDecode(Dataset):
     def __getitem__(self, i: int):
         from torchvision.io import decode_jpeg
 
-        return decode_jpeg(self.jpegs[i]), {}
+        image = decode_jpeg(self.jpegs[i])
+        return (self.transforms(image) if self.transforms is not None else image), {}
+
+
+class CocoAnnotations(Dataset):
+    """CocoDetection + v2 wrapper with no pixels: each image is opened for its size only
+    (``PIL.Image.open`` reads the header), the wrapper builds ``boxes``/``labels``, the image is dropped
+    (a PIL image sent to the main process would be decoded to pickle it)."""
+
+    def __init__(self, root: Path, split: str):
+        import os
+
+        from PIL import Image
+        from torchvision.datasets import CocoDetection, wrap_dataset_for_transforms_v2
+
+        from truebox.schemas import coco as C
+
+        class HeaderOnly(CocoDetection):
+            def _load_image(self, id: int):
+                return Image.open(os.path.join(self.root, self.coco.loadImgs(id)[0]["file_name"]))
+
+        self.wrapped = wrap_dataset_for_transforms_v2(HeaderOnly(root / C.images_dir(split), root / C.annotations_path(split)))
+
+    def __len__(self) -> int:
+        return len(self.wrapped)
+
+    def __getitem__(self, i: int):
+        image, target = self.wrapped[i]
+        image.close()
+        return None, target
 
 
 def _zip_collate(batch):
@@ -159,16 +210,169 @@ def _zip_collate(batch):
     return tuple(zip(*batch))
 
 
-def _throughput(make_loader, repeats: int) -> tuple[float, int]:
-    best, count = 0.0, 0
+def _cpu_s() -> float:
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
+def _one_pass(make_loader) -> tuple[float, float, int]:
+    """(frames/s, CPU ms/frame over the main process and the workers, frames) of one epoch."""
+    loader = make_loader()
+    c0, t0 = _cpu_s(), time.perf_counter()
+    count = 0
+    it = iter(loader)
+    for _, targets in it:
+        count += len(targets)
+    del it  # joins the workers, so their CPU time is counted
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+    return count / wall, cpu / max(count, 1) * 1e3, count
+
+
+def run_table(title: str, methods: dict, baselines: dict[str, str], n: int, repeats: int) -> dict:
+    """Interleaved passes of every method; prints median frames/s, CPU ms/frame and the median per-pass ratios."""
+    rates = {k: [] for k in methods}
+    cpu = {k: [] for k in methods}
     for _ in range(repeats):
-        loader = make_loader()
+        for name, make in methods.items():
+            r, c, count = _one_pass(make)
+            if count != n:
+                raise RuntimeError(f"{name}: yielded {count} frames, expected {n}")
+            rates[name].append(r)
+            cpu[name].append(c)
+    print(f"\n== {title}")
+    cols = list(baselines.values())
+    print(f"{'method':44s} {'frames/s':>9s} {'best':>7s} {'CPU ms/fr':>9s} " + " ".join(f"{'x ' + b:>14s}" for b in baselines))
+    out = {}
+    for name in methods:
+        ratios = {b: statistics.median(x / y for x, y in zip(rates[name], rates[b])) for b in cols}
+        cpu_ratios = {b: statistics.median(y / x for x, y in zip(cpu[name], cpu[b])) for b in cols}
+        med = statistics.median(rates[name])
+        print(
+            f"{name:44s} {med:9.1f} {max(rates[name]):7.1f} {statistics.median(cpu[name]):9.2f} "
+            + " ".join(f"{ratios[b]:7.2f} ({cpu_ratios[b]:4.2f})" for b in cols)
+        )
+        out[name] = {"frames_per_s": rates[name], "cpu_ms_per_frame": cpu[name], "ratios": ratios, "cpu_ratios": cpu_ratios}
+    print("   x " + ", x ".join(f"{k} = {v}" for k, v in baselines.items()) + ": median per-pass throughput ratio (in brackets: CPU-time ratio, baseline / method)")
+    return out
+
+
+def _ms_per(fn, items, reps: int = 1) -> float:
+    best = float("inf")
+    for _ in range(reps):
         t0 = time.perf_counter()
-        count = 0
-        for images, targets in loader:
-            count += len(targets)
-        best = max(best, count / (time.perf_counter() - t0))
-    return best, count
+        for x in items:
+            fn(x)
+        best = min(best, time.perf_counter() - t0)
+    return best / len(items) * 1e3
+
+
+def _ipc_ms(batches: list, frames_per_batch: int) -> tuple[float, float]:
+    """(worker-side, main-side) ms/frame of sending batches through a multiprocessing queue, as DataLoader does.
+
+    A forked child puts each batch on a ``SimpleQueue`` when asked (its put pickles: storages
+    not yet in shared memory are moved there); the parent times the round trip, unpickles and
+    frees the batch; the child's put time is subtracted to get the main side. A batch whose
+    images ``collate_frames`` stacked in a worker is already in shared memory: pass it shared.
+    """
+    import multiprocessing as mp
+
+    import torch.multiprocessing  # noqa: F401  (registers the tensor reductions on the ForkingPickler)
+
+    ctx = mp.get_context("fork")
+    go, q, times = ctx.SimpleQueue(), ctx.SimpleQueue(), ctx.SimpleQueue()
+
+    def child():
+        spent = []
+        for b in batches:
+            go.get()
+            t0 = time.perf_counter()
+            q.put(b)
+            spent.append(time.perf_counter() - t0)
+        go.get()  # stay alive until the parent has taken the last batch's file descriptors
+        times.put(spent)
+
+    proc = ctx.Process(target=child)
+    proc.start()
+    round_trip = []
+    for _ in batches:
+        t0 = time.perf_counter()
+        go.put(None)
+        b = q.get()
+        del b
+        round_trip.append(time.perf_counter() - t0)
+    go.put(None)
+    spent = times.get()
+    proc.join()
+    worker = sum(spent) / len(batches) / frames_per_batch * 1e3
+    main = max(sum(round_trip) - sum(spent), 0.0) / len(batches) / frames_per_batch * 1e3
+    return worker, main
+
+
+def _shared(batch):
+    images, targets = batch
+    images.share_memory_()
+    return images, targets
+
+
+def profile(root: Path, split: str, batch: int) -> dict:
+    """Per-frame cost of each stage of our loader and of CocoDetection_v2, in one process."""
+    from torchvision.datasets import CocoDetection, wrap_dataset_for_transforms_v2
+    from torchvision.io import decode_jpeg
+    from torchvision.transforms import v2
+
+    from truebox.loaders import FrameDataset, collate_frames
+    from truebox.loaders.frames import FrameBlock
+    from truebox.schemas import coco as C
+
+    ds = FrameDataset(root, split)
+    n = len(ds)
+    G = ds.index.num_row_groups
+    ms = {}
+    ms["parquet read (row group, per frame)"] = _ms_per(lambda g: ds.reader.read(g, ds.columns), range(G)) * G / n
+    tables = [ds.reader.read(g, ds.columns) for g in range(G)]
+    ms["row group -> numpy block (per frame)"] = _ms_per(lambda g: FrameBlock.from_table(tables[g], "x", None, ds.image_dir), range(G)) * G / n
+    blocks = [FrameBlock.from_table(tables[g], "x", None, ds.image_dir) for g in range(G)]
+    rows = [(b, r) for b in blocks for r in range(b.num_rows)]
+    ms["target building"] = _ms_per(lambda br: br[0].target(br[1]), rows, 3)
+    ms["decode (decode_jpeg)"] = _ms_per(lambda br: br[0].image(br[1]), rows, 2)
+    samples = [(b.image(r), b.target(r)) for b, r in rows]
+    chunks = [samples[i : i + batch] for i in range(0, n - batch + 1, batch)]
+    ms["collate_frames (stack + TargetList)"] = _ms_per(collate_frames, chunks, 2) / batch
+    # in a worker, collate_frames stacks the images straight into shared memory
+    ms["IPC worker side"], ms["IPC main side"] = _ipc_ms([_shared(collate_frames(c)) for c in chunks], batch)
+    enc = [b.encoded(r) for b, r in rows]
+    t_list = _ms_per(lambda k: decode_jpeg(enc[k : k + batch]), range(0, n - batch + 1, batch), 2) / batch
+    ours = ms
+
+    coco = CocoDetection(root / C.images_dir(split), root / C.annotations_path(split))
+    wrapped = wrap_dataset_for_transforms_v2(coco)
+    to_tensor = v2.PILToTensor()
+    ids = list(range(n))
+    cm = {}
+    cm["annotations (pycocotools loadAnns)"] = _ms_per(lambda i: coco._load_target(coco.ids[i]), ids, 3)
+    cm["open + decode (PIL, convert RGB)"] = _ms_per(lambda i: coco._load_image(coco.ids[i]), ids, 2)
+    images = [coco._load_image(coco.ids[i]) for i in ids[: min(n, 64)]]
+    cm["PILToTensor"] = _ms_per(to_tensor, images, 2)
+    tgts = [coco._load_target(coco.ids[i]) for i in ids]
+    cm["v2 wrapper (boxes, labels)"] = _ms_per(lambda i: wrapped._wrapper(i, (images[i % len(images)], tgts[i])), ids, 3)
+    csamples = [(to_tensor(images[i % len(images)]), wrapped._wrapper(i, (images[i % len(images)], tgts[i]))[1]) for i in ids]
+    cchunks = [csamples[i : i + batch] for i in range(0, n - batch + 1, batch)]
+    cm["collate (tuple(zip(*batch)))"] = _ms_per(_zip_collate, cchunks, 3) / batch
+    cm["IPC worker side"], cm["IPC main side"] = _ipc_ms([_zip_collate(c) for c in cchunks], batch)
+
+    print(f"\n== where the time goes, ms per frame, one process, one thread ({n} frames, batch {batch})")
+    for title, table, decode_keys in (
+        ("truebox FrameDataset", ours, ("decode (decode_jpeg)",)),
+        ("CocoDetection_v2", cm, ("open + decode (PIL, convert RGB)", "PILToTensor")),
+    ):
+        total = sum(table.values())
+        print(f"-- {title}")
+        for k, v in table.items():
+            print(f"   {k:42s} {v:7.3f}  {100 * v / total:5.1f} %")
+        share = sum(table[k] for k in decode_keys) / total
+        print(f"   {'total':42s} {total:7.3f}   decode share {100 * share:.1f} %")
+    print(f"   (decode_jpeg on a list of {batch}: {t_list:.3f} ms/frame vs {ours['decode (decode_jpeg)']:.3f} one at a time: no gain on CPU)")
+    return {"ours_ms": ours, "coco_ms": cm, "decode_jpeg_list_ms": t_list}
 
 
 def main() -> int:
@@ -179,7 +383,9 @@ def main() -> int:
     ap.add_argument("--size", type=int, nargs=2, default=(1280, 720), metavar=("W", "H"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--downscale", type=int, default=2, help="the reduced-resolution comparison's scale (1: skip it)")
+    ap.add_argument("--profile", action="store_true", help="print the per-stage breakdown first")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args()
@@ -203,38 +409,76 @@ def main() -> int:
 
     labels_ds = FrameDataset(root, args.split, images=False)
     n = len(labels_ds)
-    jpegs = [FrameDataset(root, args.split, decode=False)[i][0].clone() for i in range(n)]
+    encoded = FrameDataset(root, args.split, decode=False)
+    jpegs = [encoded[i][0] for i in range(n)]
+    height, width = labels_ds[0][1]["boxes"].canvas_size
     mb = sum(j.numel() for j in jpegs) / 1e6
-    print(f"{n} frames, {mb:.1f} MB of JPEG, {args.workers} workers, batch {args.batch}, torch {torch.__version__}, torchvision {torchvision.__version__}")
-
     W, B = args.workers, args.batch
+    print(
+        f"{n} frames {width}x{height}, {mb:.1f} MB of JPEG, {W} DataLoader workers, batch {B}, "
+        f"{args.repeats} interleaved passes, torch {torch.__version__}, torchvision {torchvision.__version__}"
+    )
+    figures: dict = {"frames": n, "workers": W, "batch": B, "size": [width, height]}
+    if args.profile:
+        figures["profile"] = profile(root, args.split, B)
+
     kw = dict(batch_size=B, num_workers=W, persistent_workers=False)
-    coco_ds = CocoDetection(root / C.images_dir(args.split), root / C.annotations_path(args.split), transforms=v2.PILToTensor())
-    coco_ds = wrap_dataset_for_transforms_v2(coco_ds)
+
+    def coco(transforms):
+        ds = CocoDetection(root / C.images_dir(args.split), root / C.annotations_path(args.split), transforms=transforms)
+        return wrap_dataset_for_transforms_v2(ds)
+
+    coco_full = coco(v2.PILToTensor())
     frames_ds = FrameDataset(root, args.split)
-    methods = {
+    full = {
         "bare_decode": lambda: DataLoader(BareDecode(jpegs), collate_fn=collate_frames, **kw),
         "FrameDataset_sequential": lambda: DataLoader(frames_ds, collate_fn=collate_frames, **kw),
         "FrameDataset_rowgroup_shuffle": lambda: DataLoader(frames_ds, sampler=RowGroupShuffleSampler(frames_ds, seed=1), collate_fn=collate_frames, **kw),
         "FrameStream_shuffle": lambda: DataLoader(FrameStream(root, args.split, seed=1, buffer_size=256), collate_fn=collate_frames, **kw),
-        "CocoDetection_v2": lambda: DataLoader(coco_ds, collate_fn=_zip_collate, **kw),
-        "CocoDetection_v2+collate_frames": lambda: DataLoader(coco_ds, collate_fn=collate_frames, **kw),
-        "labels_only": lambda: DataLoader(labels_ds, collate_fn=collate_frames, **kw),
+        "CocoDetection_v2": lambda: DataLoader(coco_full, collate_fn=_zip_collate, **kw),
+        "CocoDetection_v2+collate_frames": lambda: DataLoader(coco_full, collate_fn=collate_frames, **kw),
     }
-    rates = {k: 0.0 for k in methods}
-    for _ in range(args.repeats):  # interleaved, so a burst of load elsewhere hits every method alike
-        for name, make in methods.items():
-            r, count = _throughput(make, 1)
-            if count != n:
-                raise RuntimeError(f"{name}: yielded {count} frames, expected {n}")
-            rates[name] = max(rates[name], r)
-    base, coco = rates["bare_decode"], rates["CocoDetection_v2"]
-    print(f"{'method':32s} {'frames/s':>9s} {'x bare':>7s} {'x coco':>7s}")
-    for name, r in rates.items():
-        print(f"{name:32s} {r:9.1f} {r / base:7.2f} {r / coco:7.2f}")
-    print(f"target: >= 0.90 x bare_decode and >= 2.00 x CocoDetection_v2 (FrameStream_shuffle: {rates['FrameStream_shuffle'] / base:.2f}, {rates['FrameStream_shuffle'] / coco:.2f})")
+    figures["full"] = run_table(
+        f"full resolution {width}x{height}, uint8 CHW images + targets, {W} workers, batch {B}",
+        full, {"bare": "bare_decode", "coco": "CocoDetection_v2"}, n, args.repeats,
+    )  # fmt: skip
+    ours = figures["full"]["FrameStream_shuffle"]
+    print(
+        f"target: >= 0.90 x bare_decode and >= 2.00 x CocoDetection_v2; FrameStream_shuffle: "
+        f"{ours['ratios']['bare_decode']:.2f} x bare, {ours['ratios']['CocoDetection_v2']:.2f} x coco"
+    )
+
+    s = args.downscale
+    if s != 1:
+        size = (-(-height // s), -(-width // s))
+        resize = v2.Resize(size, antialias=True)
+        coco_pil = coco(v2.Compose([resize, v2.PILToTensor()]))
+        coco_tensor = coco(v2.Compose([v2.PILToTensor(), resize]))
+        reduced = {
+            f"FrameStream_shuffle(downscale={s})": lambda: DataLoader(FrameStream(root, args.split, seed=1, downscale=s), collate_fn=collate_frames, **kw),
+            "FrameStream_shuffle + v2.Resize": lambda: DataLoader(FrameStream(root, args.split, seed=1, transforms=resize), collate_fn=collate_frames, **kw),
+            "bare_decode + v2.Resize": lambda: DataLoader(BareDecode(jpegs, resize), collate_fn=collate_frames, **kw),
+            "CocoDetection_v2 + v2.Resize on PIL": lambda: DataLoader(coco_pil, collate_fn=_zip_collate, **kw),
+            "CocoDetection_v2 + v2.Resize on tensor": lambda: DataLoader(coco_tensor, collate_fn=_zip_collate, **kw),
+        }
+        res = run_table(
+            f"reduced resolution: {size[1]}x{size[0]} (1/{s}) uint8 images + targets scaled to them, {W} workers, batch {B}",
+            reduced, {"pil": "CocoDetection_v2 + v2.Resize on PIL", "tensor": "CocoDetection_v2 + v2.Resize on tensor"}, n, args.repeats,
+        )  # fmt: skip
+        figures["reduced"] = res
+        r = res[f"FrameStream_shuffle(downscale={s})"]["ratios"]
+        print(f"FrameStream(downscale={s}) vs the faster CocoDetection_v2 + v2.Resize: {min(r.values()):.2f} x")
+
+    labels = {
+        "labels_only (FrameDataset images=False)": lambda: DataLoader(labels_ds, collate_fn=collate_frames, **kw),
+        "CocoDetection_v2 annotations (no decode)": lambda: DataLoader(CocoAnnotations(root, args.split), collate_fn=_zip_collate, **kw),
+    }
+    figures["labels"] = run_table(
+        f"labels only: ours = every target field, coco = image_id/boxes/labels; {W} workers, batch {B}",
+        labels, {"coco": "CocoDetection_v2 annotations (no decode)"}, n, args.repeats,
+    )  # fmt: skip
     if args.json:
-        args.json.write_text(json.dumps({"frames": n, "workers": W, "batch": B, "frames_per_s": rates}, indent=2))
+        args.json.write_text(json.dumps(figures, indent=2))
     if tmp is not None:
         tmp.cleanup()
     return 0

@@ -65,3 +65,46 @@ def test_decoded_batches_keep_the_decoders_channels_last_memory(dataset_dir):
     # images of (C, H, W) memory (after most transforms) stack as (C, H, W) memory
     images, _ = collate_frames([(b[0].contiguous(), b[1]) for b in batch])
     assert images.is_contiguous() and torch.equal(images, torch.stack([b[0].contiguous() for b in batch]))
+
+
+def _round_trip(targets):
+    import io
+    import pickle
+    from multiprocessing.reduction import ForkingPickler
+
+    buf = io.BytesIO()
+    ForkingPickler(buf).dump(targets)
+    return pickle.loads(buf.getvalue())
+
+
+def _assert_same_targets(a_list, b_list):
+    assert len(a_list) == len(b_list)
+    for a, b in zip(a_list, b_list):
+        assert list(a) == list(b)
+        for k in a:
+            assert type(a[k]) is type(b[k]), k
+            if isinstance(a[k], torch.Tensor):
+                assert a[k].shape == b[k].shape and a[k].dtype == b[k].dtype, k
+                assert torch.equal(a[k].as_subclass(torch.Tensor), b[k].as_subclass(torch.Tensor)), k
+                assert getattr(a[k], "canvas_size", None) == getattr(b[k], "canvas_size", None), k
+            else:
+                assert a[k] == b[k], k
+
+
+def test_batch_targets_are_packed_per_key_and_rebuilt_exactly(dataset_dir):
+    from truebox.loaders.collate import TargetList, _pack_columns
+
+    ds = FrameDataset(dataset_dir[0], "train", images=False)
+    targets = TargetList(ds[i][1] for i in range(12))
+    assert any(len(t["boxes"]) == 0 for t in targets) and any(len(t["boxes"]) > 2 for t in targets)
+    keys, columns = _pack_columns(targets)
+    assert keys == tuple(targets[0]) and len(columns) == len(keys)  # one array per key for the batch
+    _assert_same_targets(targets, _round_trip(targets))
+    # entries of one key that cannot be joined (different trailing shapes) travel as a list
+    odd = TargetList(dict(t, extra=torch.zeros(2, i + 1)) for i, t in enumerate(targets[:3]))
+    assert _pack_columns(odd)[1][-1][2] == "list"
+    _assert_same_targets(odd, _round_trip(odd))
+    # targets with different keys go one by one
+    mixed = TargetList([dict(targets[0], note="x"), targets[1]])
+    assert _pack_columns(mixed) is None
+    _assert_same_targets(mixed, _round_trip(mixed))
