@@ -267,6 +267,9 @@ def focal_from_homography(H_img_from_ground: np.ndarray, principal_point: tuple[
     return f
 
 
+_PRIOR_DOF = 4  # weight of the 1 px click-noise prior in the focal length's spread
+
+
 @dataclass(frozen=True)
 class FocalPose:
     """Focal length and pose estimated together (K unknown, square pixels).
@@ -274,7 +277,8 @@ class FocalPose:
     Attributes:
         focal_px: focal length, pixels.
         focal_sigma_px: its standard deviation from the Jacobian at the solution, with the
-            residual scale estimated from the points (principal point taken as exact).
+            residual scale estimated from the points (pooled with a 1 px prior, which
+            dominates only for a handful of points); the principal point is taken as exact.
         R: ``(3, 3)``, t: ``(3,)``: world -> camera (see the module docstring).
         rms_px: RMS of the (whitened) reprojection residuals, pixels.
     """
@@ -349,16 +353,16 @@ def refine_focal_pose(
     tr = p[4:].copy()
     if np.any(obj @ Rr.T @ np.array([0.0, 0.0, 1.0]) + tr[2] <= 0):
         raise PoseError("the focal length and pose refinement put ground points behind the camera")
+    # Residual scale: the points' own estimate pooled with a prior of 1 px click noise worth
+    # _PRIOR_DOF degrees of freedom, so a handful of points cannot claim an implausibly tight f.
     dof = z.size - p.size
     f = float(np.exp(p[0]))
-    sigma = float("nan")
-    if dof > 0:
-        s2 = float(z @ z) / dof
-        try:
-            cov = np.linalg.inv(J.T @ J) * s2
-            sigma = f * float(np.sqrt(max(cov[0, 0], 0.0)))
-        except np.linalg.LinAlgError:
-            sigma = float("inf")
+    s2 = (float(z @ z) + _PRIOR_DOF * 1.0**2) / (max(dof, 0) + _PRIOR_DOF)
+    try:
+        cov = np.linalg.inv(J.T @ J) * s2
+        sigma = f * float(np.sqrt(max(cov[0, 0], 0.0)))
+    except np.linalg.LinAlgError:
+        sigma = float("inf")
     return FocalPose(focal_px=f, focal_sigma_px=sigma, R=Rr, t=tr, rms_px=float(np.sqrt(np.mean(z**2) * 2)))
 
 
