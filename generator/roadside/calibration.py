@@ -26,7 +26,8 @@ from truebox.generator.geometry import apply_homography
 from truebox.generator.roadside.homography import HomographyFit, check_correspondences, fit_homography
 from truebox.generator.roadside.lens import LensModel
 from truebox.generator.roadside.pose import (
-    CameraAngles, PoseError, camera_angles, focal_from_homography, pose_from_homography, refine_focal_pose, refine_pose,
+    CameraAngles, PoseError, camera_angles, focal_from_homography, pose_from_homography, pose_spread, refine_focal_pose,
+    refine_pose,
 )  # fmt: skip
 
 __all__ = ["RoadsideCalibration", "CalibrationError", "calibrate", "calibrate_points", "image_centre"]
@@ -63,6 +64,9 @@ class RoadsideCalibration:
             length, the principal point the image centre, no distortion.
         focal_sigma_px: standard deviation of the estimated focal length, pixels (NaN
             when K was given).
+        height_sigma_m, pitch_sigma_rad: standard deviations of the camera height and
+            pitch (:class:`CameraAngles`) from the inliers' reprojection Jacobian (NaN
+            when not computed).
     """
 
     K: np.ndarray
@@ -83,6 +87,8 @@ class RoadsideCalibration:
     correspondences: np.ndarray
     focal_estimated: bool = False
     focal_sigma_px: float = float("nan")
+    height_sigma_m: float = float("nan")
+    pitch_sigma_rad: float = float("nan")
 
     @property
     def lens(self) -> LensModel:
@@ -131,7 +137,9 @@ class RoadsideCalibration:
             "camera": {
                 "center_m": a.center_m.tolist(),
                 "height_m": a.height_m,
+                "height_sigma_m": None if not np.isfinite(self.height_sigma_m) else self.height_sigma_m,
                 "pitch_deg": float(np.degrees(a.pitch_rad)),
+                "pitch_sigma_deg": None if not np.isfinite(self.pitch_sigma_rad) else float(np.degrees(self.pitch_sigma_rad)),
                 "yaw_deg": float(np.degrees(a.yaw_rad)),
                 "roll_deg": float(np.degrees(a.roll_rad)),
             },
@@ -151,6 +159,8 @@ class RoadsideCalibration:
             correspondences=f(d["correspondences"], float).reshape(-1, 4),
             focal_estimated=bool(d.get("focal_estimated", False)),
             focal_sigma_px=float("nan") if d.get("focal_sigma_px") is None else float(d["focal_sigma_px"]),
+            height_sigma_m=_float_or_nan(d.get("camera", {}).get("height_sigma_m")),
+            pitch_sigma_rad=float(np.radians(_float_or_nan(d.get("camera", {}).get("pitch_sigma_deg")))),
         )  # fmt: skip
 
     def save(self, path: Path | str) -> Path:
@@ -174,6 +184,10 @@ class RoadsideCalibration:
             return cls.from_dict(json.loads(path.read_text(encoding="utf-8")))
         except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
             raise CalibrationError(f"{path}: not a roadside calibration file ({exc})") from exc
+
+
+def _float_or_nan(x: Any) -> float:
+    return float("nan") if x is None else float(x)
 
 
 def image_centre(image_size: tuple[int, int]) -> tuple[float, float]:
@@ -276,12 +290,15 @@ def calibrate_points(
             focal = float("nan")
     cam = np.column_stack([ground, np.zeros(len(ground))]) @ R.T + t
     pose_res = np.linalg.norm(lens.project(cam) - raw, axis=1)
+    spread = pose_spread(
+        R, t, ground[inl], raw[inl], lens, focal_free=estimated and pnp, ground_jacobians=ground_jac[inl], src_noise_ratio=plate_noise_ratio
+    )  # fmt: skip
     return RoadsideCalibration(
         K=lens.K, dist=lens.dist, R=R, t=t, H_road_from_plate=fit.H, H_ground_from_plate=Hg,
         image_size=(int(image_size[0]), int(image_size[1])), fisheye=lens.fisheye, time_offset_s=float(time_offset_s),
         residuals=fit.residuals_px, loo_px=fit.loo_px, inliers=fit.inliers, pose_residuals_px=pose_res,
         condition_number=fit.condition_number, focal_from_h_px=focal, correspondences=corr,
-        focal_estimated=estimated, focal_sigma_px=sigma,
+        focal_estimated=estimated, focal_sigma_px=sigma, height_sigma_m=spread.height_sigma_m, pitch_sigma_rad=spread.pitch_sigma_rad,
     )  # fmt: skip
 
 

@@ -34,8 +34,11 @@ def format_report(calib) -> str:
         f"inliers {int(inl.sum())}/{inl.size}, outliers {np.flatnonzero(~inl).tolist()}",
         f"RMS residual {np.sqrt(np.mean(calib.residuals[inl] ** 2)):.3f} px, RMS leave-one-out {np.sqrt(np.nanmean(calib.loo_px[inl] ** 2)):.3f} px",
         f"condition number (normalised DLT) {calib.condition_number:.3g}",
-        f"camera centre [{a.center_m[0]:.2f}, {a.center_m[1]:.2f}, {a.center_m[2]:.2f}] m, height {a.height_m:.2f} m",
-        f"pitch {np.degrees(a.pitch_rad):.2f} deg (down), yaw {np.degrees(a.yaw_rad):.2f} deg (CCW from east), roll {np.degrees(a.roll_rad):.2f} deg",
+        f"camera centre [{a.center_m[0]:.2f}, {a.center_m[1]:.2f}, {a.center_m[2]:.2f}] m, height {a.height_m:.2f} m"
+        + (f" +- {calib.height_sigma_m:.2f} m" if np.isfinite(calib.height_sigma_m) else ""),
+        f"pitch {np.degrees(a.pitch_rad):.2f} deg (down)"
+        + (f" +- {np.degrees(calib.pitch_sigma_rad):.2f} deg" if np.isfinite(calib.pitch_sigma_rad) else "")
+        + f", yaw {np.degrees(a.yaw_rad):.2f} deg (CCW from east), roll {np.degrees(a.roll_rad):.2f} deg",
     ]
     f_h = calib.focal_from_h_px
     if calib.focal_estimated:

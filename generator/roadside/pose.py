@@ -18,8 +18,8 @@ import numpy as np
 from truebox.generator.roadside.lens import LensModel
 
 __all__ = [
-    "PoseError", "CameraAngles", "FocalPose", "pose_from_homography", "refine_pose", "focal_from_homography",
-    "refine_focal_pose", "camera_angles",
+    "PoseError", "CameraAngles", "FocalPose", "PoseSpread", "pose_from_homography", "refine_pose", "focal_from_homography",
+    "refine_focal_pose", "pose_spread", "camera_angles",
 ]  # fmt: skip
 
 
@@ -364,6 +364,91 @@ def refine_focal_pose(
     except np.linalg.LinAlgError:
         sigma = float("inf")
     return FocalPose(focal_px=f, focal_sigma_px=sigma, R=Rr, t=tr, rms_px=float(np.sqrt(np.mean(z**2) * 2)))
+
+
+@dataclass(frozen=True)
+class PoseSpread:
+    """One-sigma uncertainty of the camera's human-checkable attitude.
+
+    Attributes:
+        height_sigma_m: of the camera height above the ground, metres.
+        pitch_sigma_rad: of the pitch below the horizon, radians.
+    """
+
+    height_sigma_m: float
+    pitch_sigma_rad: float
+
+
+def pose_spread(
+    R: np.ndarray,
+    t: np.ndarray,
+    ground_xy: np.ndarray,
+    raw_px: np.ndarray,
+    lens: LensModel,
+    *,
+    focal_free: bool = False,
+    ground_jacobians: np.ndarray | None = None,
+    src_noise_ratio: float = 0.0,
+) -> PoseSpread:
+    """Height and pitch uncertainty of a fitted pose, from the reprojection Jacobian at it.
+
+    Args:
+        R, t: world -> camera pose (the solution, e.g. of :func:`refine_pose`).
+        ground_xy: ``(n, 2)`` ground positions (Z = 0) of the inliers, metres.
+        raw_px: ``(n, 2)`` their raw roadside pixels.
+        lens: the camera (its K and distortion are held fixed unless ``focal_free``).
+        focal_free: the focal length was estimated too: it joins the parameters, so its
+            uncertainty spreads into height and pitch.
+        ground_jacobians, src_noise_ratio: whitening, as in :func:`refine_pose`.
+
+    The residual scale is pooled with a 1 px click-noise prior, as in :func:`refine_focal_pose`.
+    """
+    import cv2
+
+    g = np.asarray(ground_xy, np.float64).reshape(-1, 2)
+    raw = np.asarray(raw_px, np.float64).reshape(-1, 2)
+    obj = np.column_stack([g, np.zeros(len(g))])
+    K0 = np.asarray(lens.K, np.float64)
+
+    def project(q: np.ndarray, o: np.ndarray) -> np.ndarray:
+        Rm, _ = cv2.Rodrigues(q[:3])
+        cam = o @ Rm.T + q[3:6]
+        if not focal_free or q[6] == 0.0:
+            return lens.project(cam)
+        K = K0.copy()
+        K[0, 0] *= np.exp(q[6])
+        K[1, 1] *= np.exp(q[6])
+        return LensModel(K, lens.dist, lens.fisheye).project(cam)
+
+    p = np.r_[cv2.Rodrigues(np.asarray(R, np.float64))[0].ravel(), np.asarray(t, np.float64).ravel(), [0.0] if focal_free else []]
+    if src_noise_ratio > 0 and ground_jacobians is not None:
+        Linv = _whitening(lambda o: project(p, o), obj, np.asarray(ground_jacobians, np.float64).reshape(-1, 2, 2), float(src_noise_ratio))
+    else:
+        Linv = np.broadcast_to(np.eye(2), (len(g), 2, 2))
+
+    def resid(q: np.ndarray) -> np.ndarray:
+        return np.einsum("nij,nj->ni", Linv, project(q, obj) - raw).ravel()
+
+    def attitude(q: np.ndarray) -> np.ndarray:
+        a = camera_angles(cv2.Rodrigues(q[:3])[0], q[3:6])
+        return np.array([a.height_m, a.pitch_rad])
+
+    z = resid(p)
+    J = np.empty((z.size, p.size))
+    G = np.empty((2, p.size))
+    for k in range(p.size):
+        h = 1e-6 * max(1.0, abs(p[k]))
+        q = p.copy()
+        q[k] += h
+        J[:, k] = (resid(q) - z) / h
+        G[:, k] = (attitude(q) - attitude(p)) / h
+    s2 = (float(z @ z) + _PRIOR_DOF * 1.0**2) / (max(z.size - p.size, 0) + _PRIOR_DOF)
+    try:
+        cov = G @ np.linalg.inv(J.T @ J) @ G.T * s2
+    except np.linalg.LinAlgError:
+        return PoseSpread(float("inf"), float("inf"))
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return PoseSpread(height_sigma_m=float(sd[0]), pitch_sigma_rad=float(sd[1]))
 
 
 def camera_angles(R: np.ndarray, t: np.ndarray) -> CameraAngles:

@@ -65,6 +65,8 @@ def test_calibrate_command_prints_the_estimated_focal_length(tmp_path, capsys):
     f, sigma = float(line.split()[3]), float(line.split()[5])
     assert abs(f - 1100.0) < max(4 * sigma, 1.0) and 0 < sigma < 30
     assert "principal point at the image centre (639.5, 359.5)" in line and "focal fx" not in text
+    height_sigma = float(text.split(" m, height ")[1].split()[3])
+    assert 0 < height_sigma < 0.3 and "deg (down) +- " in text
     saved = json.loads((tmp_path / "out" / "calibration.json").read_text())
     assert saved["focal_estimated"] is True and saved["K"][0][0] == pytest.approx(f, abs=0.1)
 

@@ -3,7 +3,7 @@ import pytest
 
 from truebox.generator.roadside.lens import LensModel
 from truebox.generator.roadside.pose import (
-    PoseError, camera_angles, focal_from_homography, pose_from_homography, refine_focal_pose, refine_pose,
+    PoseError, camera_angles, focal_from_homography, pose_from_homography, pose_spread, refine_focal_pose, refine_pose,
 )  # fmt: skip
 
 from ._camera import DIST, K, R_TRUE, T_TRUE, ground_points, look_at, pinhole_scene, H_GROUND_FROM_PLATE
@@ -87,3 +87,24 @@ def test_pnp_refinement_reduces_pose_error():
     centre = -R.T @ t
     assert np.linalg.norm(centre - np.array([0.0, -25.0, 8.0])) < 0.3
     assert np.degrees(np.arccos(np.clip((np.trace(R.T @ R_TRUE) - 1) / 2, -1, 1))) < 0.3
+
+
+def test_pose_spread_matches_the_scatter_of_refitted_poses():
+    lens = LensModel(K, DIST)
+    g = ground_points(np.random.default_rng(1), 13)
+    exact = lens.project(np.column_stack([g, np.zeros(13)]) @ R_TRUE.T + T_TRUE)
+    heights, pitches, spreads = [], [], []
+    for seed in range(40):
+        raw = exact + np.random.default_rng(seed).normal(0, 1.0, exact.shape)
+        R, t = refine_pose(R_TRUE, T_TRUE, g, raw, lens)
+        a = camera_angles(R, t)
+        heights.append(a.height_m)
+        pitches.append(a.pitch_rad)
+        spreads.append(pose_spread(R, t, g, raw, lens))
+    sd_h, sd_p = np.std(heights), np.std(pitches)
+    rep_h = np.mean([s.height_sigma_m for s in spreads])
+    rep_p = np.mean([s.pitch_sigma_rad for s in spreads])
+    assert 0.6 < rep_h / sd_h < 1.6 and 0.6 < rep_p / sd_p < 1.6
+    # Freeing the focal length can only widen the spread.
+    free = pose_spread(R, t, g, raw, lens, focal_free=True)
+    assert free.height_sigma_m > spreads[-1].height_sigma_m
