@@ -77,8 +77,8 @@ def test_save_and_load(tmp_path):
     np.testing.assert_allclose(back.R, calib.R)
     np.testing.assert_array_equal(back.inliers, calib.inliers)
     assert back.image_size == SIZE and not list((tmp_path / "out").glob(".*"))
-    assert 0 < back.height_sigma_m == pytest.approx(calib.height_sigma_m) < 0.2
-    assert 0 < back.pitch_sigma_rad == pytest.approx(calib.pitch_sigma_rad) < np.radians(0.5)
+    assert back.height_sigma_m == pytest.approx(calib.height_sigma_m) and 0 < calib.height_sigma_m < 0.2
+    assert back.pitch_sigma_rad == pytest.approx(calib.pitch_sigma_rad) and 0 < calib.pitch_sigma_rad < np.radians(0.5)
 
 
 def test_load_rejects_other_files(tmp_path):
