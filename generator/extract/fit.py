@@ -628,22 +628,22 @@ class OrientedBoxFitter:
         if tpl.fg_count < 1:
             return tpl.coarse
         coverage = tpl.fg_sum / tpl.fg_count
-        trimmed = (False, False, False, False)
+        shadow = None
         k = self.shadow_ratio_estimate()
         if k is not None:
             often = tpl.cand_sum >= 0.5 * tpl.fg_count
             mean_ratio = tpl.ratio_sum / np.maximum(tpl.cand_sum, 1.0)
             # penumbra pixels are lighter than the umbra: the band reaches further up than down
             shadow = often & (mean_ratio >= k - self.shadow_band) & (mean_ratio <= max(k + 2.0 * self.shadow_band, 1.0 - self.shadow_band))
-            coverage, trimmed = _trim_cast_shadow(coverage, _attached_to_outside(shadow, coverage < 0.5))
+            shadow = _attached_to_outside(shadow, coverage < 0.5)
         coverage = np.where(_follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr), 0.0, coverage)
-        body = body_from_coverage(coverage, angle_rad, tpl.chip, inward=trimmed)
+        body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow)
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
 
 
-def _trim_cast_shadow(coverage: np.ndarray, shadow: np.ndarray) -> tuple[np.ndarray, tuple[bool, bool, bool, bool]]:
+def _trim_cast_shadow(coverage: np.ndarray, shadow: np.ndarray, skip: int = 4) -> tuple[np.ndarray, tuple[bool, bool, bool, bool]]:
     """Remove a cast shadow from one end and one side of a body's coverage map.
 
     ``shadow`` marks shadow-like pixels (see :meth:`OrientedBoxFitter._estimate_body`).
@@ -657,6 +657,8 @@ def _trim_cast_shadow(coverage: np.ndarray, shadow: np.ndarray) -> tuple[np.ndar
         coverage: ``(h, w)`` soft foreground map in the body-aligned template frame
             (columns along the body, rows across).
         shadow: ``(h, w)`` bool.
+        skip: a shadow band may start this many samples inside the coverage edge (a
+            blurred or grown mask edge).
     Returns:
         ``(coverage, trimmed)``: the map with the shadow bands cleared, and which
         sides were cut, in the order (low column, high column, low row, high row).
@@ -680,7 +682,7 @@ def _trim_cast_shadow(coverage: np.ndarray, shadow: np.ndarray) -> tuple[np.ndar
                 continue
             lo[n], hi[n] = on[0], on[-1]
             sh = mask[1][i, lo[n] : hi[n] + 1]
-            run_lo[n], run_hi[n] = _edge_run(sh), _edge_run(sh[::-1])
+            run_lo[n], run_hi[n] = _edge_run(sh, skip), _edge_run(sh[::-1], skip)
         return lo, hi, run_lo, run_hi
 
     def central(idx: np.ndarray) -> np.ndarray:
@@ -781,7 +783,7 @@ def body_from_coverage(
     angle_rad: float | None = None,
     image: np.ndarray | None = None,
     search_px: float = 4.0,
-    inward: tuple[bool, bool, bool, bool] = (False, False, False, False),
+    shadow: np.ndarray | None = None,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -793,6 +795,10 @@ def body_from_coverage(
             given, each edge moves to the strongest step of the image's mean profile within
             ``search_px`` of the coverage edge: masks from a detector are grown by its
             morphology, the vehicle's outline is where the image steps.
+        shadow: ``(h, w)`` bool, shadow-like pixels attached to the outside of the map:
+            the cast shadow is cut from one end and one side in the body's own axes
+            (:func:`_trim_cast_shadow`), and the axis of a map without a given angle
+            is measured again without it.
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -824,14 +830,48 @@ def body_from_coverage(
         angle -= np.sign(angle) * np.pi / 2
     # resample the map on axis-aligned lines through the centroid
     h, w = m.shape
-    ca, sa = np.cos(angle), np.sin(angle)
+    step = 0.25
     half_l, half_w = 0.5 * w + 2, 0.5 * h + 2
-    xs = np.arange(-half_l, half_l + 0.25, 0.25)
-    ys = np.arange(-half_w, half_w + 0.25, 0.25)
+    xs = np.arange(-half_l, half_l + step, step)
+    ys = np.arange(-half_w, half_w + step, step)
     X, Y = np.meshgrid(xs, ys)
-    mapx = (mc + ca * X - sa * Y).astype(np.float32)
-    mapy = (mr + sa * X + ca * Y).astype(np.float32)
-    aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    trimmed = (False, False, False, False)
+    for attempt in range(2 if shadow is not None else 1):
+        ca, sa = np.cos(angle), np.sin(angle)
+        mapx = (mc + ca * X - sa * Y).astype(np.float32)
+        mapy = (mr + sa * X + ca * Y).astype(np.float32)
+        aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        if shadow is None:
+            break
+        sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
+        aligned, trimmed = _trim_cast_shadow(aligned, sh, skip=int(round(4.0 / step)))
+        if angle_rad is not None or attempt == 1 or not any(trimmed):
+            break
+        # the shadow tilted the moments: measure the axis again on the body alone
+        wsum = aligned.sum()
+        if wsum <= 0:
+            break
+        ax, ay = (aligned * X).sum() / wsum, (aligned * Y).sum() / wsum
+        a20 = (aligned * (X - ax) ** 2).sum() / wsum
+        a02 = (aligned * (Y - ay) ** 2).sum() / wsum
+        a11 = (aligned * (X - ax) * (Y - ay)).sum() / wsum
+        angle += 0.5 * np.arctan2(2.0 * a11, a20 - a02)
+        mc, mr = mc + ca * ax - sa * ay, mr + sa * ax + ca * ay
+    if angle_rad is None and image is not None:
+        # a standing vehicle: its moments feel every irregularity of the masks; its image is
+        # mirror-symmetric about the long axis, so the axis is where the mirror fits best
+        body_mask = (m >= 0.5) & (~np.asarray(shadow, bool) if shadow is not None else True)
+        turn = _symmetry_turn(np.asarray(image, np.float32), body_mask, (mc, mr), angle)
+        if turn is not None:
+            angle += turn
+            ca, sa = np.cos(angle), np.sin(angle)
+            mapx = (mc + ca * X - sa * Y).astype(np.float32)
+            mapy = (mr + sa * X + ca * Y).astype(np.float32)
+            aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            if shadow is not None:
+                sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
+                aligned, trimmed = _trim_cast_shadow(aligned, sh, skip=int(round(4.0 / step)))
+    inward = trimmed
     rows_on = aligned.max(axis=1) >= 0.5
     cols_on = aligned.max(axis=0) >= 0.5
     if rows_on.sum() < 2 or cols_on.sum() < 2:
@@ -862,6 +902,52 @@ def body_from_coverage(
                 ym, y0, y1 = axis, axis - half, axis + half
     centre = np.array([mc + ca * xm - sa * ym, mr + sa * xm + ca * ym])
     return BodyGeometry(centre, float(angle), float(x1 - x0), float(y1 - y0), 0)
+
+
+def _symmetry_turn(
+    image: np.ndarray, mask: np.ndarray, centre: tuple[float, float], angle: float,
+    search_deg: float = 4.0, step_deg: float = 0.25, shift_px: float = 3.0,
+) -> float | None:
+    """Turn (radians) of the axis ``angle`` through ``centre`` about which ``image`` mirrors best inside ``mask``.
+
+    The chip is resampled in the axis frame for each trial turn; the mirror line may
+    also slide across by up to ``shift_px``. The best turn is refined by a parabola
+    through its neighbours. None when no trial correlates (NCC < 0.5) or the best
+    turn lies at the end of the search (no clear optimum inside it).
+    """
+    h, w = image.shape
+    half = 0.5 * np.hypot(h, w)
+    xs = np.arange(-half, half + 1.0)
+    ys = np.arange(-0.5 * h - 2, 0.5 * h + 3.0)
+    X, Y = np.meshgrid(xs, ys)
+    turns = np.deg2rad(np.arange(-search_deg, search_deg + 1e-9, step_deg))
+    shifts = np.arange(-shift_px, shift_px + 1e-9, 0.5)
+    scores = np.full(turns.size, -1.0)
+    for i, t in enumerate(turns):
+        ca, sa = np.cos(angle + t), np.sin(angle + t)
+        best = -1.0
+        for o in shifts:
+            ym = 2.0 * o - Y  # mirror about the line y = o
+            mx = (centre[0] + ca * X - sa * Y).astype(np.float32)
+            my = (centre[1] + sa * X + ca * Y).astype(np.float32)
+            mx2 = (centre[0] + ca * X - sa * ym).astype(np.float32)
+            my2 = (centre[1] + sa * X + ca * ym).astype(np.float32)
+            a = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            b = cv2.remap(image, mx2, my2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            ma = cv2.remap(mask.astype(np.float32), mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            mb = cv2.remap(mask.astype(np.float32), mx2, my2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            sel = (ma > 0.5) & (mb > 0.5)
+            if sel.sum() < 50:
+                continue
+            best = max(best, _ncc(a[sel], b[sel]))
+        scores[i] = best
+    k = int(np.argmax(scores))
+    if scores[k] < 0.5 or k in (0, turns.size - 1):
+        return None
+    p, q, r = scores[k - 1], scores[k], scores[k + 1]
+    den = p - 2 * q + r
+    off = 0.5 * (p - r) / den if den < 0 else 0.0
+    return float(turns[k] + off * (turns[1] - turns[0]))
 
 
 def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.ndarray, start: float, search: float) -> float | None:

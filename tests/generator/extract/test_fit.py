@@ -132,3 +132,67 @@ def test_follows_ground_marks_shadow_not_body():
     flat = sums.copy()
     flat[3] = flat[1] ** 2 / n
     assert not _follows_ground(flat, n, min_std=2.0, min_corr=0.5).any()
+
+
+def test_cast_shadow_is_cut_from_its_end_and_side_but_a_rim_all_round_is_kept():
+    from truebox.generator.extract.fit import _trim_cast_shadow
+
+    h, w = 40, 80
+    body = np.zeros((h, w), bool)
+    body[10:30, 10:60] = True  # the body: 50 x 20
+    shadow_like = np.zeros((h, w), bool)
+    # a dark rim of 2 px on every side of the body (the body's own paint)
+    shadow_like[10:30, 10:60] = True
+    shadow_like[12:28, 12:58] = False
+    # a cast shadow of 6 px beyond the high-column end and 4 px beyond the high-row side
+    cov = body.astype(float)
+    cov[10:34, 60:66] = 1.0
+    cov[30:34, 10:66] = 1.0
+    shadow_like[10:34, 60:66] = True
+    shadow_like[30:34, 10:66] = True
+    out, trimmed = _trim_cast_shadow(cov, shadow_like, skip=2)
+    assert trimmed == (False, True, False, True)
+    on = out >= 0.5
+    cols = np.flatnonzero(on[20])
+    rows = np.flatnonzero(on[:, 35])
+    assert (cols[0], cols[-1]) == (10, 59)  # the shadowed end comes back to the body, the rimmed end is kept
+    assert (rows[0], rows[-1]) == (10, 29)
+    # a rim alone is no shadow
+    rim_only, t2 = _trim_cast_shadow(body.astype(float), shadow_like & body, skip=2)
+    assert t2 == (False, False, False, False) and np.array_equal(rim_only >= 0.5, body)
+
+
+def test_ground_gain_makes_a_shadow_under_a_cloud_look_like_one_in_the_sun():
+    from truebox.generator.extract.fit import _ground_gain, _shadow_pixels
+
+    rng = np.random.default_rng(3)
+    back = rng.uniform(90, 130, (40, 60)).astype(np.float32)
+    fg = np.zeros((40, 60))
+    fg[10:30, 15:45] = 1.0
+    img = back * 0.6  # a cloud over the whole chip
+    img[10:30, 34:45] *= 0.5  # and a cast shadow in the blob
+    gain = _ground_gain(img, back, fg)
+    assert gain == pytest.approx(0.6, abs=1e-3)
+    cand, ratio = _shadow_pixels(img, back, (0.3, 0.95), gain)
+    assert np.allclose(ratio[12:28, 37:42], 0.5, atol=0.02)
+    assert np.allclose(ratio[12:28, 17:30], 1.0, atol=0.02)  # the cloud alone is not a shadow
+    assert not cand[12:28, 17:30].any() and cand[13:27, 37:42].all()
+
+
+@pytest.mark.parametrize("tilt_deg", [-2.5, 1.2])
+def test_symmetry_turn_finds_the_axis_of_a_mirror_symmetric_vehicle(tilt_deg):
+    from truebox.generator.extract.fit import _symmetry_turn
+
+    h, w = 60, 120
+    centre = np.array([59.5, 29.5])
+    a = np.deg2rad(tilt_deg)
+    img = np.full((h, w), 100.0, np.float32)
+    # an asymmetric-along, symmetric-across top view: body, windscreen, rear window, a roof stripe
+    for L, W, val, dx in ((80, 30, 170, 0), (12, 22, 60, 14), (8, 20, 70, -22), (30, 4, 220, -2)):
+        m = rect_mask(h, w, centre + dx * np.array([np.cos(a), np.sin(a)]), a, L, W)
+        img = img * (1 - m) + val * m
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    mask = rect_mask(h, w, centre, a, 80, 30) > 0.5
+    turn = _symmetry_turn(img, mask, tuple(centre), 0.0)
+    assert turn is not None
+    assert np.rad2deg(turn) == pytest.approx(tilt_deg, abs=0.1)
