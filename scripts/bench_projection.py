@@ -12,7 +12,8 @@ corner RMSEs in raw pixels against the true camera projecting the true vehicle p
 
 A second table compares, on distortion-free cameras of varied focal length, pitch and
 height, the full calibration given K against the same with K unknown (focal length
-estimated, principal point assumed at the image centre) and against a guessed nominal K.
+estimated, principal point assumed at the image centre) and against a guessed nominal K;
+a third repeats it with the true principal point 25 px off centre.
 
 Tracks: "true" uses the exact poses; "extracted" adds extraction-like noise to them
 (position 0.04 m, yaw 0.4 deg, length/width 0.05 m, per track and frame) unless real
