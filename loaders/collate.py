@@ -79,7 +79,7 @@ def _unpack_targets(packed: list) -> TargetList:
 
 
 def _pack_columns(targets: Sequence[dict]) -> tuple | None:
-    """``(keys, columns)``: per key, every target's entry joined into one array; None when the targets differ in keys or types.
+    """``(n, keys, columns)``: per key, every target's entry joined into one array; None when the targets differ in keys or types.
 
     A column is ``(kind, data, lengths, metas)``: ``data`` the entries concatenated on their
     first axis (``lengths`` their sizes) or stacked (0-d entries, ``lengths`` None), or the
@@ -113,10 +113,10 @@ def _pack_columns(targets: Sequence[dict]) -> tuple | None:
             columns.append((kind, torch.stack(values).numpy(), None, metas))
         else:
             columns.append((kind, torch.cat(values).numpy(), [sh[0] for sh in shapes], metas))
-    return keys, columns
+    return len(targets), keys, columns
 
 
-def _unpack_columns(keys: tuple, columns: list) -> TargetList:
+def _unpack_columns(n: int, keys: tuple, columns: list) -> TargetList:
     per_key = []
     for kind, data, lengths, metas in columns:
         if kind == "object":
@@ -128,6 +128,8 @@ def _unpack_columns(keys: tuple, columns: list) -> TargetList:
             whole = torch.from_numpy(data)
             parts = whole.unbind(0) if lengths is None else whole.split(lengths)
         per_key.append(parts if kind == "tensor" else [_wrap(kind, t, m) for t, m in zip(parts, metas)])
+    if not keys:
+        return TargetList({} for _ in range(n))
     return TargetList(dict(zip(keys, entries)) for entries in zip(*per_key))
 
 

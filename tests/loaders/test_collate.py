@@ -97,12 +97,13 @@ def test_batch_targets_are_packed_per_key_and_rebuilt_exactly(dataset_dir):
     ds = FrameDataset(dataset_dir[0], "train", images=False)
     targets = TargetList(ds[i][1] for i in range(12))
     assert any(len(t["boxes"]) == 0 for t in targets) and any(len(t["boxes"]) > 2 for t in targets)
-    keys, columns = _pack_columns(targets)
-    assert keys == tuple(targets[0]) and len(columns) == len(keys)  # one array per key for the batch
+    n, keys, columns = _pack_columns(targets)
+    assert n == 12 and keys == tuple(targets[0]) and len(columns) == len(keys)  # one array per key for the batch
     _assert_same_targets(targets, _round_trip(targets))
+    assert _round_trip(TargetList([{}, {}, {}])) == [{}, {}, {}]
     # entries of one key that cannot be joined (different trailing shapes) travel as a list
     odd = TargetList(dict(t, extra=torch.zeros(2, i + 1)) for i, t in enumerate(targets[:3]))
-    assert _pack_columns(odd)[1][-1][2] == "list"
+    assert _pack_columns(odd)[2][-1][2] == "list"
     _assert_same_targets(odd, _round_trip(odd))
     # targets with different keys go one by one
     mixed = TargetList([dict(targets[0], note="x"), targets[1]])
