@@ -85,6 +85,13 @@ class MotionDetector:
             1.2 removed square groups of people on a replay but cost recall on rendered turns).
         require_core: a blob not cut by the frame edge must hold a vehicle-sized core
             of strong difference (above the seed threshold after a 0.4 m opening).
+        ground_ncc: a blob pixel follows the ground (cast shadow, cloud edge, vignetting
+            the gain did not follow) when the fine texture of the frame around it
+            correlates at least this much with the background's (local NCC over about
+            1 m) and its colour ratio is grey; a blob whose pixels that do not follow the
+            ground hold no vehicle-sized part is not reported (None: no test).
+        ground_chroma: largest spread of the per-channel log ratio frame / background
+            of a ground-following pixel (a shadow dims all channels alike).
     """
 
     def __init__(
@@ -109,6 +116,8 @@ class MotionDetector:
         ghost_frames: int = 3,
         min_aspect: float = 1.0,
         require_core: bool = True,
+        ground_ncc: float | None = 0.5,
+        ground_chroma: float = 0.12,
     ):
         if not classes:
             raise ValueError("classes: expected at least one vehicle class")
@@ -140,12 +149,16 @@ class MotionDetector:
         self.ghost_frames = int(ghost_frames)
         self.min_aspect = float(min_aspect)
         self.require_core = bool(require_core)
+        self.ground_ncc = None if ground_ncc is None else float(ground_ncc)
+        self.ground_chroma = float(ground_chroma)
         self._cores = np.zeros((self.work_size[1], self.work_size[0]), bool)
         self._close = _disc(0.2 * work_px_per_m)
         self._core = _disc(core_fraction * self.min_width_m * work_px_per_m)
         self._core_r = int(np.ceil(core_fraction * self.min_width_m * work_px_per_m / 2.0)) + 1
         self._restore = _disc(2 * self._core_r + 1)
         self._strong_open = _disc(0.4 * work_px_per_m)
+        self._ncc_win = max(3, int(round(1.0 * work_px_per_m)) | 1)
+        self._ring_px = max(4, int(round(1.5 * work_px_per_m)))
         self._gain_scale = min(1.0, 2.0 / work_px_per_m)  # gain estimated at about 2 px/m
         self._gain_window = int(round(gain_window_m * work_px_per_m * self._gain_scale))
         # The plate's own sensor noise would be in every difference: smooth it away.
@@ -225,7 +238,8 @@ class MotionDetector:
         hi = np.maximum(self.k_sigma * self._noise_map(diff, valid), self.min_diff)
         lo = self.low_ratio * hi
         fg = self._segment(diff, hi, lo)
-        blobs = self._measure(fg, fn, bg, valid, index, time_s)
+        self._valid_now = valid
+        blobs = self._measure(fg, fn, bg, valid, lo, index, time_s)
         return blobs
 
     # -- steps ---------------------------------------------------------------
@@ -324,7 +338,7 @@ class MotionDetector:
             out[y : y + h, x : x + w][cut & inside] = 0
         return out
 
-    def _measure(self, fg: np.ndarray, fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, index: int, time_s: float) -> Blobs:
+    def _measure(self, fg: np.ndarray, fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, lo: np.ndarray, index: int, time_s: float) -> Blobs:
         n, lab, stats, cents = cv2.connectedComponentsWithStats(fg, connectivity=4)  # 4: the cuts of _split are 4-connected
         if n <= 1:
             self._ghost_hist = []
@@ -360,6 +374,8 @@ class MotionDetector:
                 continue
             if self.require_core and not touches and not self._cores[y : y + h, x : x + w][crop].any():
                 continue  # no vehicle-sized core of strong difference: a halo (a pedestrian's trail), not a body
+            if self.ground_ncc is not None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2):
+                continue  # the ground seen through a shadow or a gain change, no vehicle in it
             if self._is_ghost(fn, bg, lab, i, (x, y, w, h)):
                 ghosts.append(lab == i)
                 continue
@@ -390,11 +406,80 @@ class MotionDetector:
             centroid_px=np.asarray(centroids, np.float64),
         )
 
+    def _has_body(
+        self, frame: np.ndarray, background: np.ndarray, crop: np.ndarray, box: tuple[int, int, int, int], lo: np.ndarray, min_area_px: float
+    ) -> bool:
+        """True when the blob holds a vehicle-sized part that is not the ground under other light.
+
+        Two explanations of a blob pixel by the ground are tried. The illumination
+        there is re-fitted by a smooth (quadratic) surface of the log ratio frame /
+        background fitted to the ring around the blob only; a pixel whose difference
+        under that illumination falls below the growing threshold ``lo`` is lit
+        ground (a gain ramp at the edge of the frame, the soft edge of a cloud). And
+        a pixel follows the ground when its fine texture (luma minus a 2 px blur)
+        correlates with the background's over a window of about 1 m while the log
+        ratio is about equal in the three channels (a cast shadow dims all channels
+        alike and keeps the ground's texture). Where the background has no texture
+        the correlation is noise and the pixel counts as body, so the test removes
+        only blobs whose evidence of being ground is positive.
+        """
+        x, y, w, h = box
+        pad = self._ring_px
+        Hh, Ww = frame.shape[:2]
+        x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(Ww, x + w + pad), min(Hh, y + h + pad)
+        f = frame[y0:y1, x0:x1]
+        b = background[y0:y1, x0:x1]
+        inside = np.zeros(f.shape[:2], bool)
+        inside[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = crop
+        lr = np.log((f + 8.0) / (b + 8.0))
+        lm = lr.mean(axis=2)
+        ring = ~cv2.dilate(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & self._valid_now[y0:y1, x0:x1]
+        lit = np.zeros(inside.shape, bool)
+        if np.count_nonzero(ring) >= 30:
+            hh, ww = inside.shape
+            gv, gu = np.mgrid[0:hh, 0:ww]
+            a, c = ((gu - ww / 2.0) / max(ww, 1)).ravel(), ((gv - hh / 2.0) / max(hh, 1)).ravel()
+            A = np.stack([np.ones_like(a), a, c, a * a, a * c, c * c], 1)
+            known = (ring | (inside & self._valid_now[y0:y1, x0:x1])).ravel()
+            target = lm.ravel().astype(np.float64)
+            wgt = ring.ravel().astype(np.float64)  # start from the ring alone, then let the blob's own pixels in where they fit
+            scale = max(0.02, 1.4826 * float(np.median(np.abs(target[ring.ravel()] - np.median(target[ring.ravel()])))))
+            for _ in range(3):
+                Aw = A * wgt[:, None]
+                coef = np.linalg.solve(Aw.T @ A + 1e-3 * np.eye(6), Aw.T @ target)
+                res = (target - A @ coef) / (4.0 * scale)
+                wgt = np.where(known, np.clip(1.0 - res * res, 0.0, None) ** 2, 0.0)  # Tukey biweight
+            surf = (A @ coef).reshape(hh, ww).astype(np.float32)
+            relit = f * np.exp(-surf)[:, :, None]
+            d = np.abs(relit - b).max(axis=2)
+            lit = d <= lo[y0:y1, x0:x1]
+        fy = f.mean(axis=2)
+        by = b.mean(axis=2)
+        hf = fy - cv2.GaussianBlur(fy, (0, 0), 2.0)
+        hb = by - cv2.GaussianBlur(by, (0, 0), 2.0)
+        win = (self._ncc_win, self._ncc_win)
+        mf, mb = cv2.blur(hf, win), cv2.blur(hb, win)
+        cov = cv2.blur(hf * hb, win) - mf * mb
+        vf = np.maximum(cv2.blur(hf * hf, win) - mf * mf, 0.0)
+        vb = np.maximum(cv2.blur(hb * hb, win) - mb * mb, 0.0)
+        ncc = cov / np.sqrt(vf * vb + 1e-6)
+        chroma = np.abs(lr - lm[:, :, None]).max(axis=2)
+        # texture well above the noise, at the amplitude a dimmed copy of the ground has
+        amp = np.sqrt(vf / np.maximum(vb, 1e-6))
+        follows = (ncc >= self.ground_ncc) & (chroma <= self.ground_chroma) & (vb >= 4.0) & (amp >= 0.2) & (amp <= 1.5)
+        body = (inside & ~follows & ~lit).astype(np.uint8)
+        body = cv2.morphologyEx(body, cv2.MORPH_OPEN, self._core)
+        self._last_follow = (float(np.count_nonzero(inside & follows)) / max(1, np.count_nonzero(inside)), float(np.count_nonzero(inside & lit)) / max(1, np.count_nonzero(inside)), float(np.count_nonzero(body)) / max(1.0, min_area_px))
+        return float(np.count_nonzero(body)) >= 0.5 * min_area_px
+
     def _is_ghost(self, frame: np.ndarray, background: np.ndarray, lab: np.ndarray, i: int, box: tuple[int, int, int, int]) -> bool:
         """True when the blob's outline is an edge of the background rather than of the frame.
 
-        Edge strength is the smoothed gradient along the outline above the texture
-        level of the ring around the blob, so road texture does not count.
+        Edge strength is the smoothed gradient across the outline (its component
+        along the outline's normal) above the texture level of the ring around the
+        blob, so road texture does not count, and neither do stripes that cross the
+        outline (crossing paint is cut by a vehicle standing on it in the frame but
+        not in the background; across the outline it has no edge in either).
         """
         x, y, w, h = box
         pad = 8
@@ -406,20 +491,26 @@ class MotionDetector:
         ring = (cv2.dilate(m, np.ones((2 * pad - 1, 2 * pad - 1), np.uint8)) - cv2.dilate(m, np.ones((5, 5), np.uint8))).astype(bool)
         if not band.any() or not ring.any():
             return False
+        sm = cv2.GaussianBlur(m.astype(np.float32), (7, 7), 2.0)
+        nx, ny = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3)
+        nn = np.sqrt(nx * nx + ny * ny) + 1e-6
+        nx, ny = nx / nn, ny / nn
 
-        def edges(g: np.ndarray) -> np.ndarray:
+        def edges(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             c = cv2.GaussianBlur(g[y0:y1, x0:x1].astype(np.float32), (5, 5), 1.2)
-            mag = np.hypot(cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3))
+            gx, gy = cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3)
+            mag = np.hypot(gx, gy)
             if mag.ndim == 3:  # colour edges: a red car on grey asphalt has little grey-level edge
-                mag = mag.max(axis=2)
-            return mag
+                across = np.abs(gx * nx[:, :, None] + gy * ny[:, :, None]).max(axis=2)
+                return mag.max(axis=2), across
+            return mag, np.abs(gx * nx + gy * ny)
 
         # The texture level comes from the background's ring only: a neighbouring
         # vehicle in the frame's ring must not hide this blob's own edges.
-        m_f, m_b = edges(frame), edges(background)
-        floor = float(np.median(m_b[ring]))
-        e_f = max(0.0, float(m_f[band].mean()) - floor)
-        e_b = max(0.0, float(m_b[band].mean()) - floor)
+        (_, a_f), (m_b, a_b) = edges(frame), edges(background)
+        floor = float(np.median(m_b[ring])) * 0.64  # a random gradient's mean component along a fixed direction
+        e_f = max(0.0, float(a_f[band].mean()) - floor)
+        e_b = max(0.0, float(a_b[band].mean()) - floor)
         return e_b > 4.0 and e_f < self.ghost_ratio * e_b
 
     def _update_range(self) -> None:
