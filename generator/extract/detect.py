@@ -177,6 +177,10 @@ class MotionDetector:
             valid &= r
         self._static_valid = cv2.resize(valid, self.work_size, interpolation=cv2.INTER_NEAREST).astype(bool)
         self._ghost_hist: list[tuple[np.ndarray, int]] = []  # (work mask, consecutive count)
+        # Blobs of the last frame that passed the (costly) ground and ghost tests, as
+        # (work box x0, y0, x1, y1, age): a blob in nearly the same box is the same
+        # object one frame on and keeps the verdict, re-tested every few frames.
+        self._passed: list[tuple[int, int, int, int, int]] = []
 
     # -- the verb ------------------------------------------------------------
 
@@ -342,6 +346,7 @@ class MotionDetector:
         n, lab, stats, cents = cv2.connectedComponentsWithStats(fg, connectivity=4)  # 4: the cuts of _split are 4-connected
         if n <= 1:
             self._ghost_hist = []
+            self._passed = []
             return Blobs.empty(index, time_s)
         # the plate border counts as an edge too (constant border of 1 = invalid)
         near_edge = cv2.dilate((~valid).astype(np.uint8), np.ones((5, 5), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
@@ -349,6 +354,7 @@ class MotionDetector:
         wp, hp = self.plate_size
         keep_boxes, keep_masks, areas, lengths, widths, edges, centroids = [], [], [], [], [], [], []
         ghosts: list[np.ndarray] = []
+        passed: list[tuple[int, int, int, int, int]] = []
         for i in range(1, n):
             x, y, w, h, area = (int(v) for v in stats[i])
             crop = lab[y : y + h, x : x + w] == i
@@ -374,11 +380,15 @@ class MotionDetector:
                 continue
             if self.require_core and not touches and not self._cores[y : y + h, x : x + w][crop].any():
                 continue  # no vehicle-sized core of strong difference: a halo (a pedestrian's trail), not a body
-            if self.ground_ncc is not None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2):
-                continue  # the ground seen through a shadow or a gain change, no vehicle in it
-            if self._is_ghost(fn, bg, lab, i, (x, y, w, h)):
-                ghosts.append(lab == i)
-                continue
+            age = self._verdict_age((x, y, x + w, y + h))
+            if age is None:
+                if self.ground_ncc is not None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2):
+                    continue  # the ground seen through a shadow or a gain change, no vehicle in it
+                if self._is_ghost(fn, bg, lab, i, (x, y, w, h)):
+                    ghosts.append(lab == i)
+                    continue
+                age = 0
+            passed.append((x, y, x + w, y + h, age + 1))
             u0 = int(np.floor(x / sx))
             v0 = int(np.floor(y / sy))
             u1 = min(wp, int(np.ceil((x + w) / sx)))
@@ -392,6 +402,7 @@ class MotionDetector:
             edges.append(touches)
             centroids.append((cu, cv))
         self._absorb(ghosts, fn)
+        self._passed = passed
         if not keep_boxes:
             return Blobs.empty(index, time_s)
         return Blobs(
@@ -405,6 +416,19 @@ class MotionDetector:
             touches_edge=np.asarray(edges, bool),
             centroid_px=np.asarray(centroids, np.float64),
         )
+
+    def _verdict_age(self, box: tuple[int, int, int, int], min_iou: float = 0.7, max_age: int = 8) -> int | None:
+        """Frames for which a blob in nearly this work box has passed the ground and ghost tests (None: test it)."""
+        x0, y0, x1, y1 = box
+        for a0, b0, a1, b1, age in self._passed:
+            iw = min(x1, a1) - max(x0, a0)
+            ih = min(y1, b1) - max(y0, b0)
+            if iw <= 0 or ih <= 0:
+                continue
+            inter = iw * ih
+            if inter >= min_iou * ((x1 - x0) * (y1 - y0) + (a1 - a0) * (b1 - b0) - inter) and age < max_age:
+                return age
+        return None
 
     def _has_body(
         self, frame: np.ndarray, background: np.ndarray, crop: np.ndarray, box: tuple[int, int, int, int], lo: np.ndarray, min_area_px: float

@@ -4,6 +4,12 @@ Frames come from a threaded PyAV decode. ``time_s`` is the presentation time
 (PTS x time base, relative to the stream start), so a dropped frame leaves a gap
 in time and in ``index`` (``round(time_s * fps)``) instead of shifting every
 later frame.
+
+With ``planes=True`` a 4:2:0 stream yields :class:`PlanarFrame`: the decoder's
+luma and chroma planes as they are, with no colour conversion on the decode
+path (a full-resolution BGR conversion costs about a tenth of a 4K H.264
+decode). Colour is made on demand, at full resolution or straight at a reduced
+one from the reduced planes.
 """
 
 from __future__ import annotations
@@ -11,17 +17,124 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
 from truebox.generator.extract.types import Frame
 
-__all__ = ["FrameSource", "VideoError", "CorruptVideoError"]
+__all__ = ["FrameSource", "PlanarFrame", "VideoError", "CorruptVideoError", "area_reduce"]
 
 ON_CORRUPT = ("raise", "stop")
 _LIMITED_TO_FULL = np.clip(np.round((np.arange(256) - 16) * 255.0 / 219.0), 0, 255).astype(np.uint8)
+
+
+_PLANAR_FORMATS = ("yuv420p", "yuvj420p")
+
+
+def area_reduce(image: np.ndarray, k: int) -> np.ndarray:
+    """``(H, W[, C])`` -> ``(H // k, W // k[, C])``, each output pixel the mean of a ``k x k`` block.
+
+    Even factors go by repeated halving: OpenCV's 2x area reduction is several
+    times faster than its general integer-factor path (0.2 vs 1.3 ns a pixel).
+    """
+    k = int(k)
+    if k < 1:
+        raise ValueError(f"area_reduce: expected an integer factor >= 1, got {k}")
+    h, w = image.shape[:2]
+    out = image[: h // k * k, : w // k * k]
+    while k > 1 and k % 2 == 0:
+        out = cv2.resize(out, (out.shape[1] // 2, out.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        k //= 2
+    if k > 1:
+        out = cv2.resize(out, (out.shape[1] // k, out.shape[0] // k), interpolation=cv2.INTER_AREA)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class PlanarFrame(Frame):
+    """A decoded 4:2:0 frame kept in its coded planes.
+
+    Attributes:
+        image: ``(H, W)`` uint8 luma Y as coded: studio range (16-235) unless
+            ``full_range``. Fine for anything insensitive to gain and offset
+            (patch correlation, features); :meth:`gray` gives 0-255 grey.
+        chroma: ``(2, H/2, W/2)``-shaped pair of uint8 planes ``(U, V)`` (views of the
+            decoder's buffers; rows may be padded, so each is an array of its own).
+        full_range: the planes use the full 0-255 range (JPEG-style ``yuvj``).
+    """
+
+    chroma: tuple[np.ndarray, np.ndarray] = field(default=(), repr=False)
+    full_range: bool = False
+    source: Any = field(default=None, repr=False)
+
+    def gray(self) -> np.ndarray:
+        """``(H, W)`` uint8 grey on 0-255 (the luma a BGR decode would give)."""
+        return np.ascontiguousarray(self.image) if self.full_range else cv2.LUT(self.image, _LIMITED_TO_FULL)
+
+    def to_bgr(self) -> np.ndarray:
+        """``(H, W, 3)`` uint8 BGR at full resolution (the decoder's own conversion when it is still at hand)."""
+        if self.source is not None:
+            return self.source.to_ndarray(format="bgr24")
+        return _planes_to_bgr(self.image, self.chroma[0], self.chroma[1], self.full_range)
+
+    def reduced_bgr(self, k: int) -> np.ndarray:
+        """``(H // k, W // k, 3)`` uint8 BGR, area-averaged over ``k x k`` blocks.
+
+        The planes are reduced first (luma by ``k``, chroma by ``k`` too, to the
+        4:2:0 size of the reduced frame) and then converted, which equals
+        converting and then reducing up to rounding (the conversion is affine; the
+        chroma keeps half the reduced resolution, as in the stream) at a fraction of
+        the cost. ``k`` must be 1 or even.
+        """
+        if k == 1:
+            return self.to_bgr()
+        if k < 1 or k % 2:
+            raise ValueError(f"frame {self.index}: reduced_bgr needs k = 1 or an even k, got {k}")
+        h, w = self.image.shape
+        hs, ws = h // k // 2 * 2, w // k // 2 * 2  # 4:2:0 wants even sizes
+        y = area_reduce(self.image[: hs * k, : ws * k], k)
+        u, v = (area_reduce(c[: hs * k // 2, : ws * k // 2], k) for c in self.chroma)
+        bgr = _planes_to_bgr(y, u, v, self.full_range)
+        if bgr.shape[:2] != (h // k, w // k):  # an odd reduced size: repeat the last row / column
+            bgr = cv2.copyMakeBorder(bgr, 0, h // k - hs, 0, w // k - ws, cv2.BORDER_REPLICATE)
+        return bgr
+
+
+def _planes_to_bgr(y: np.ndarray, u: np.ndarray, v: np.ndarray, full_range: bool) -> np.ndarray:
+    """BT.601 4:2:0 Y'CbCr -> ``(h, w, 3)`` uint8 BGR; ``y`` is ``(h, w)``, ``u`` and ``v`` ``(h/2, w/2)``, h and w even."""
+    h, w = y.shape
+    if not full_range:
+        buf = np.empty((h * 3 // 2, w), np.uint8)
+        flat = buf.reshape(-1)
+        n, q = h * w, h * w // 4
+        buf[:h] = y
+        flat[n : n + q] = u.reshape(-1) if u.flags.c_contiguous else np.ascontiguousarray(u).reshape(-1)
+        flat[n + q :] = v.reshape(-1) if v.flags.c_contiguous else np.ascontiguousarray(v).reshape(-1)
+        return cv2.cvtColor(buf, cv2.COLOR_YUV2BGR_I420)  # OpenCV's I420 conversion is BT.601 studio range
+    u = cv2.resize(u, (w, h), interpolation=cv2.INTER_NEAREST)
+    v = cv2.resize(v, (w, h), interpolation=cv2.INTER_NEAREST)
+    ycc = cv2.merge([y, u, v]).astype(np.float32)
+    return np.clip(cv2.transform(ycc, _YUV_TO_BGR_FULL) + 0.5, 0, 255).astype(np.uint8)
+
+
+def _yuv_matrix(full_range: bool) -> np.ndarray:
+    """``(3, 4)`` affine map ``[Y, U, V, 1] -> [B, G, R]`` of BT.601 (the default of untagged SD/HD streams)."""
+    ys, cs, y0 = (1.0, 1.0, 0.0) if full_range else (255.0 / 219.0, 255.0 / 224.0, 16.0)  # studio range kept for tests
+    kr, kb = 0.299, 0.114
+    kg = 1.0 - kr - kb
+    b = [ys, 2 * (1 - kb) * cs, 0.0]
+    g = [ys, -2 * (1 - kb) * kb / kg * cs, -2 * (1 - kr) * kr / kg * cs]
+    r = [ys, 0.0, 2 * (1 - kr) * cs]
+    lin = np.array([b, g, r])
+    off = -lin @ np.array([y0, 128.0, 128.0])
+    return np.hstack([lin, off[:, None]]).astype(np.float32)
+
+
+_YUV_TO_BGR_FULL = _yuv_matrix(True)
 
 
 class VideoError(ValueError):
@@ -59,6 +172,8 @@ class FrameSource:
             records that time in ``stopped_early_at_s``.
         threads: decoder threads (0 lets FFmpeg choose).
         fps: frames per second to use for ``index`` (default: the container's rate).
+        planes: yield :class:`PlanarFrame` (coded luma and chroma planes, no colour
+            conversion) for 4:2:0 streams; other pixel formats still give BGR frames.
 
     Raises:
         FileNotFoundError: the file does not exist (named).
@@ -76,6 +191,7 @@ class FrameSource:
         on_corrupt: str = "raise",
         threads: int = 0,
         fps: float | None = None,
+        planes: bool = False,
     ):
         self.path = Path(path)
         if not self.path.is_file():
@@ -92,6 +208,7 @@ class FrameSource:
         self.gray = gray
         self.on_corrupt = on_corrupt
         self.threads = int(threads)
+        self.planes = bool(planes)
         self.stopped_early_at_s: float | None = None
         av = _import_av()
         try:
@@ -150,6 +267,16 @@ class FrameSource:
             return cv2.LUT(y, _LIMITED_TO_FULL)  # studio-range luma -> 0..255, as the BGR path gives
         return frame.to_ndarray(format="gray" if self.gray else "bgr24")
 
+    @staticmethod
+    def _planar(frame, index: int, time_s: float) -> PlanarFrame:
+        w, h = frame.width, frame.height
+        out = []
+        for i, (pw, ph) in enumerate(((w, h), ((w + 1) // 2, (h + 1) // 2), ((w + 1) // 2, (h + 1) // 2))):
+            plane = frame.planes[i]
+            out.append(np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)[:ph, :pw])
+        full = frame.format.name.startswith("yuvj") or int(getattr(frame, "color_range", 1) or 1) == 2
+        return PlanarFrame(index=index, time_s=time_s, image=out[0], chroma=(out[1], out[2]), full_range=full, source=frame)
+
     def _fail(self, why: str, last_good: float | None) -> None:
         at = "no frame decoded" if last_good is None else f"last good frame at {last_good:.3f} s"
         msg = f"{self.path}: {why} ({at})"
@@ -193,7 +320,10 @@ class FrameSource:
                 index = int(round(t * self._fps))
                 if index % self.stride:
                     continue
-                yield Frame(index=index, time_s=float(t), image=self._image(f))
+                if self.planes and f.format.name in _PLANAR_FORMATS:
+                    yield self._planar(f, index, float(t))
+                else:
+                    yield Frame(index=index, time_s=float(t), image=self._image(f))
             if self.duration_s is not None:
                 want = self.duration_s if self.end_s is None else min(self.end_s, self.duration_s)
                 if last_good is None or last_good < want - 2.5 / self._fps:

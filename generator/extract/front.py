@@ -26,7 +26,7 @@ import numpy as np
 
 from truebox.generator.extract.background import BackgroundModel
 from truebox.generator.extract.detect import MotionDetector
-from truebox.generator.extract.frames import FrameSource
+from truebox.generator.extract.frames import FrameSource, PlanarFrame, area_reduce
 from truebox.generator.extract.stabilize import Stabilizer, valid_mask_for, warp_to_plate
 from truebox.generator.extract.types import Blobs, Frame, Registration
 from truebox.generator.spec import CaptureSpec
@@ -82,8 +82,7 @@ class Detected:
     def plate_image(self) -> np.ndarray:
         if not self.registration.ok:
             return np.zeros((0, 0, 3), np.uint8)
-        image = self.frame.image if self.frame.image.ndim == 3 else cv2.cvtColor(self.frame.image, cv2.COLOR_GRAY2BGR)
-        return warp_to_plate(image, self.registration, self.plate_size)
+        return warp_to_plate(_bgr(self.frame), self.registration, self.plate_size)
 
     @cached_property
     def valid_mask(self) -> np.ndarray:
@@ -91,6 +90,20 @@ class Detected:
             return np.zeros((0, 0), bool)
         h, w = self.frame.image.shape[:2]
         return valid_mask_for(self.registration, (w, h), self.plate_size)
+
+
+def _bgr(frame: Frame) -> np.ndarray:
+    """The frame as ``(H, W, 3)`` uint8 BGR, whatever form it was decoded in."""
+    if isinstance(frame, PlanarFrame):
+        return frame.to_bgr()
+    return frame.image if frame.image.ndim == 3 else cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
+
+
+def _reduced_bgr(frame: Frame, k: int) -> np.ndarray:
+    """The frame area-reduced by the integer ``k``, ``(H // k, W // k, 3)`` uint8 BGR."""
+    if isinstance(frame, PlanarFrame) and (k == 1 or k % 2 == 0):
+        return frame.reduced_bgr(k)
+    return area_reduce(_bgr(frame), k)
 
 
 # -- inputs -------------------------------------------------------------------
@@ -200,32 +213,21 @@ def _moving_mask(blobs: Blobs, det: MotionDetector, grow_px: int) -> np.ndarray 
     return m
 
 
-def _warp_to_work(
-    image: np.ndarray, reg: Registration, det: MotionDetector, reduced: np.ndarray | None = None, k_reduced: int = 1
-) -> tuple[np.ndarray, np.ndarray]:
+def _warp_to_work(frame: Frame, reg: Registration, det: MotionDetector) -> tuple[np.ndarray, np.ndarray]:
     """The frame resampled straight onto the detector's downscaled plate grid, and its coverage there.
 
     The frame is first reduced by area averaging to about the work scale (no
-    aliasing), then warped; both are far cheaper than a full-resolution warp.
-    ``reduced`` is the frame already reduced by the integer ``k_reduced`` (reused).
+    aliasing; for planar frames the planes are reduced before the colour
+    conversion), then warped; both are far cheaper than a full-resolution warp.
     """
-    h, w = image.shape[:2]
+    h, w = frame.image.shape[:2]
     ww, wh = det.work_size
     S_work = np.diag([ww / det.plate_size[0], wh / det.plate_size[1], 1.0])
     # an integer reduction (fast area averaging) to no less than the work scale
     k = max(1, int(np.floor(1.0 / max(S_work[0, 0], S_work[1, 1]))))
-    if k > 1:
-        if reduced is not None and k_reduced > 1 and k % k_reduced == 0:
-            m = k // k_reduced
-            small = reduced if m == 1 else cv2.resize(reduced, (reduced.shape[1] // m, reduced.shape[0] // m), interpolation=cv2.INTER_AREA)
-            if small.shape[:2] != (h // k, w // k):
-                small = cv2.resize(image, (w // k, h // k), interpolation=cv2.INTER_AREA)
-        else:
-            small = cv2.resize(image, (w // k, h // k), interpolation=cv2.INTER_AREA)
-        # pixel centres: full = k * small + (k - 1) / 2
-        S_frame = np.array([[1.0 / k, 0, -(k - 1) / (2.0 * k)], [0, 1.0 / k, -(k - 1) / (2.0 * k)], [0, 0, 1.0]])
-    else:
-        small, S_frame = image, np.eye(3)
+    small = _reduced_bgr(frame, k)
+    # pixel centres: full = k * small + (k - 1) / 2
+    S_frame = np.array([[1.0 / k, 0, -(k - 1) / (2.0 * k)], [0, 1.0 / k, -(k - 1) / (2.0 * k)], [0, 0, 1.0]])
     H = S_work @ reg.H_plate_from_frame @ np.linalg.inv(S_frame)
     work = cv2.warpPerspective(small, H, (ww, wh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     sh, sw = small.shape[:2]
@@ -309,7 +311,7 @@ def iter_detections(
         RegistrationError: too many frames could not be registered.
     """
     video = spec.drone.video
-    src = FrameSource(video, stride=stride, start_s=start_s, end_s=end_s, on_corrupt=on_corrupt, threads=threads, fps=spec.fps)
+    src = FrameSource(video, stride=stride, start_s=start_s, end_s=end_s, on_corrupt=on_corrupt, threads=threads, fps=spec.fps, planes=True)
     if background is None:
         if spec.drone.background is not None:
             plate = load_plate(spec.drone.background)
@@ -339,9 +341,9 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
         frames = tqdm(frames, total=expected, unit="frame", desc=f"detect {video.name}", leave=False)
     for frame in frames:
         seen += 1
-        image = frame.image if frame.image.ndim == 3 else cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
         k = stab.refine_downscale
-        reduced = None if k == 1 else cv2.resize(image, (image.shape[1] // k, image.shape[0] // k), interpolation=cv2.INTER_AREA)
+        # the stabiliser works on luma (planar frames hand theirs over as decoded)
+        reduced = None if k == 1 else area_reduce(frame.image, k)
         reg = stab.estimate(frame, moving, reduced=reduced)
         if not reg.ok:
             bad.append((frame.index, frame.time_s, reg.reason))
@@ -350,7 +352,7 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
             moving = None
             yield Detected(frame, reg, Blobs.empty(frame.index, frame.time_s), plate_size)
             continue
-        work_image, work_valid = _warp_to_work(image, reg, det, reduced, k)
+        work_image, work_valid = _warp_to_work(frame, reg, det)
         blobs = det.detect(work_image, frame.index, frame.time_s, work_valid)
         moving = _moving_mask(blobs, det, grow)
         yield Detected(frame, reg, blobs, plate_size)
