@@ -126,7 +126,7 @@ def _unpack_columns(n: int, keys: tuple, columns: list) -> TargetList:
             parts = [torch.from_numpy(a) for a in data]
         else:
             whole = torch.from_numpy(data)
-            parts = whole.unbind(0) if lengths is None else whole.split(lengths)
+            parts = whole.unbind(0) if lengths is None else whole.split_with_sizes(lengths)
         per_key.append(parts if kind == "tensor" else [_wrap(kind, t, m) for t, m in zip(parts, metas)])
     if not keys:
         return TargetList({} for _ in range(n))

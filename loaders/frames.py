@@ -163,7 +163,7 @@ class FrameBlock:
     image_dir: Path | None = None
     scalar_names: tuple[str, ...] = ()
     scalars: np.ndarray | None = None
-    frame_tensors: dict[str, torch.Tensor] | None = None
+    frame_columns: dict[str, np.ndarray] | None = None
 
     @classmethod
     def from_table(
@@ -258,7 +258,7 @@ class FrameBlock:
         return cls(
             source=source, num_rows=n, columns=columns, camera=camera, obj_offsets=offsets,
             objects=objects, labels=labels, jpeg=jpeg, image_paths=image_paths, image_dir=image_dir,
-            scalar_names=scalar_names, scalars=scalars, frame_tensors=_frame_tensors(columns, camera),
+            scalar_names=scalar_names, scalars=scalars, frame_columns=_frame_columns(columns, camera),
         )  # fmt: skip
 
     # -- per row ------------------------------------------------------------------
@@ -341,13 +341,12 @@ class FrameBlock:
         out[TRACK_IDS] = torch.from_numpy(objects[F.OBJ_TRACK_ID][lo:hi].copy())
         if self.scalar_names:
             rows = torch.from_numpy(self.scalars[lo:hi].T.copy())  # (k, n): each field a contiguous row
-            for j, name in enumerate(self.scalar_names):
-                out[name] = rows[j]
+            out.update(zip(self.scalar_names, rows.unbind(0)))
         for name, arr in objects.items():
             if name not in _SPECIAL and name not in self.scalar_names:
                 out[name] = torch.from_numpy(arr[lo:hi].copy())
-        for name, col in self.frame_tensors.items():
-            out[name] = col[r].clone()
+        for name, col in self.frame_columns.items():
+            out[name] = torch.from_numpy(np.array(col[r]))  # 0-d
         if F.CAPTURE_ID in self.columns:
             out[F.CAPTURE_ID] = self.columns[F.CAPTURE_ID][r]
         if self.camera:
@@ -369,15 +368,14 @@ class FrameBlock:
 FRAME_KEYS = (F.FRAME, F.TIME_S, F.DRONE_TIME_S, F.CAPTURE_ID)
 
 
-def _frame_tensors(columns: dict[str, np.ndarray], camera: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-    """Per-frame scalars as whole-block tensors (indexing one is far cheaper than ``torch.tensor``)."""
-    out = {}
-    for name in (F.FRAME, F.TIME_S, F.DRONE_TIME_S):
-        if name in columns and columns[name].dtype != object:
-            out[name] = torch.from_numpy(np.array(columns[name]))
+def _frame_columns(columns: dict[str, np.ndarray], camera: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The per-frame numeric columns a target carries as 0-d tensors, by target key."""
+    out = {name: columns[name] for name in (F.FRAME, F.TIME_S, F.DRONE_TIME_S) if name in columns and columns[name].dtype != object}
     if "fisheye" in camera:
-        out["camera_fisheye"] = torch.from_numpy(np.array(camera["fisheye"], dtype=bool))
+        out["camera_fisheye"] = np.asarray(camera["fisheye"], dtype=bool)
     return out
+
+
 CAMERA_PREFIX = "camera_"
 
 
