@@ -45,7 +45,7 @@ labels are still the projections through the target's camera. Object filters
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -164,6 +164,8 @@ class FrameBlock:
     scalar_names: tuple[str, ...] = ()
     scalars: np.ndarray | None = None
     frame_columns: dict[str, np.ndarray] | None = None
+    # per downscale: every row's target tensors (views of block-wide copies) and which rows were handed out
+    _row_tensors: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def from_table(
@@ -320,46 +322,72 @@ class FrameBlock:
         """Row ``r``'s labels (see the module docstring for keys, shapes and dtypes).
 
         ``downscale`` s: pixel labels, canvases and ``camera_K`` for the frame decoded at 1/s.
+        The first time a row is asked for, its tensors are views of block-wide copies made
+        once for all rows (one copy per field per row group, not per sample); a row asked
+        for again gets copies, so no two targets ever share memory.
         """
-        lo, hi = int(self.obj_offsets[r]), int(self.obj_offsets[r + 1])
+        tensors, served = self._row_tensors.get(downscale) or self._build_row_tensors(downscale)
         canvas = self.canvas_size(r, downscale)
+        out: dict = {}
+        for key, kind, rows in tensors:
+            v = rows[r] if not served[r] or kind == "value" else rows[r].clone()
+            if kind == "xyxy":
+                out[key] = tv_tensors.BoundingBoxes(v, format="XYXY", canvas_size=canvas)
+            elif kind == "quads":
+                out[key] = tv_tensors.BoundingBoxes(v, format="XYXYXYXY", canvas_size=canvas, clamping_mode=None)
+            elif kind == "points":
+                out[key] = tv_tensors.KeyPoints(v, canvas_size=canvas)
+            else:
+                out[key] = v
+        served[r] = True
+        return out
+
+    def _build_row_tensors(self, downscale: int) -> tuple[list, np.ndarray]:
+        """``([(key, kind, per-row tensors)], served (num_rows,) bool)`` for one ``downscale``, in target key order."""
         objects = self.objects
+        sizes = np.diff(self.obj_offsets).tolist()
 
-        def pixels(name: str) -> torch.Tensor:
-            # a new array either way (a tensor must not share the block's memory); /2, /4, /8 are exact
-            arr = objects[name][lo:hi]
-            return torch.from_numpy(arr * np.float32(1.0 / downscale) if downscale != 1 else arr.copy())
+        def per_object(arr: np.ndarray, shape: tuple[int, ...] | None = None) -> tuple[torch.Tensor, ...]:
+            t = torch.from_numpy(np.array(arr))  # a copy: the block's arrays may be views of Arrow memory
+            return (t.reshape(-1, *shape) if shape else t).split_with_sizes(sizes)
 
-        out: dict = {BOXES: tv_tensors.BoundingBoxes(pixels(F.OBJ_BBOX_XYXY), format="XYXY", canvas_size=canvas)}
+        def pixels(name: str) -> np.ndarray:
+            # /2, /4, /8 are exact in float32
+            return objects[name] * np.float32(1.0 / downscale) if downscale != 1 else objects[name]
+
+        def per_frame(arr: np.ndarray) -> tuple[torch.Tensor, ...]:
+            return torch.from_numpy(np.array(arr)).unbind(0)
+
+        tensors = [(BOXES, "xyxy", per_object(pixels(F.OBJ_BBOX_XYXY)))]
         if F.OBJ_QUAD_PX in objects:
-            quads = pixels(F.OBJ_QUAD_PX).reshape(-1, 8)
-            out[QUADS] = tv_tensors.BoundingBoxes(quads, format="XYXYXYXY", canvas_size=canvas, clamping_mode=None)
-            out[QUAD_POINTS] = tv_tensors.KeyPoints(quads.reshape(-1, 4, 2).clone(), canvas_size=canvas)
+            tensors.append((QUADS, "quads", per_object(pixels(F.OBJ_QUAD_PX), (8,))))
+            tensors.append((QUAD_POINTS, "points", per_object(pixels(F.OBJ_QUAD_PX))))
         if F.OBJ_CUBOID_PX in objects:
-            out[CUBOIDS] = tv_tensors.KeyPoints(pixels(F.OBJ_CUBOID_PX), canvas_size=canvas)
-        out[LABELS] = torch.from_numpy(self.labels[lo:hi].copy())
-        out[TRACK_IDS] = torch.from_numpy(objects[F.OBJ_TRACK_ID][lo:hi].copy())
-        if self.scalar_names:
-            rows = torch.from_numpy(self.scalars[lo:hi].T.copy())  # (k, n): each field a contiguous row
-            out.update(zip(self.scalar_names, rows.unbind(0)))
+            tensors.append((CUBOIDS, "points", per_object(pixels(F.OBJ_CUBOID_PX))))
+        tensors.append((LABELS, "tensor", per_object(self.labels)))
+        tensors.append((TRACK_IDS, "tensor", per_object(objects[F.OBJ_TRACK_ID])))
+        for name in self.scalar_names:
+            tensors.append((name, "tensor", per_object(objects[name])))
         for name, arr in objects.items():
             if name not in _SPECIAL and name not in self.scalar_names:
-                out[name] = torch.from_numpy(arr[lo:hi].copy())
+                tensors.append((name, "tensor", per_object(arr)))
         for name, col in self.frame_columns.items():
-            out[name] = torch.from_numpy(np.array(col[r]))  # 0-d
+            tensors.append((name, "tensor", per_frame(col)))
         if F.CAPTURE_ID in self.columns:
-            out[F.CAPTURE_ID] = self.columns[F.CAPTURE_ID][r]
+            tensors.append((F.CAPTURE_ID, "value", self.columns[F.CAPTURE_ID]))
         if self.camera:
             cam = self.camera
-            d_off = cam["distortion_offsets"]
-            K = cam["K"][r].copy()
+            K = np.array(cam["K"])
             if downscale != 1:
-                K[:2] /= downscale
-            out["camera_K"] = torch.from_numpy(K)
-            out["camera_R"] = torch.from_numpy(cam["R"][r].copy())
-            out["camera_t"] = torch.from_numpy(cam["t"][r].copy())
-            out["camera_distortion"] = torch.from_numpy(cam["distortion"][d_off[r] : d_off[r + 1]].copy())
-        return out
+                K[:, :2] /= downscale
+            tensors.append(("camera_K", "tensor", per_frame(K)))
+            tensors.append(("camera_R", "tensor", per_frame(cam["R"])))
+            tensors.append(("camera_t", "tensor", per_frame(cam["t"])))
+            d_sizes = np.diff(cam["distortion_offsets"]).tolist()
+            tensors.append(("camera_distortion", "tensor", torch.from_numpy(np.array(cam["distortion"])).split_with_sizes(d_sizes)))
+        built = (tensors, np.zeros(self.num_rows, dtype=bool))
+        self._row_tensors[downscale] = built
+        return built
 
     def num_objects(self, r: int) -> int:
         return int(self.obj_offsets[r + 1] - self.obj_offsets[r])

@@ -191,3 +191,18 @@ def test_encoded_bytes_are_read_without_a_copy_and_handed_out_as_one(dataset_dir
     assert data.base is not None and data.flags.writeable  # a view of the Arrow buffer
     first[:] = 0
     assert ds[1][0].any()  # the block was not changed through the sample
+
+
+def test_a_row_read_again_gets_its_own_copy_of_every_tensor(dataset_dir):
+    folder, rows = dataset_dir
+    ds = FrameDataset(folder, "train", images=False)
+    i = next(k for k, row in enumerate(rows) if len(row[F.OBJECTS]) >= 2)
+    first = ds[i][1]
+    saved = {k: v.clone() for k, v in first.items() if isinstance(v, torch.Tensor)}
+    for v in saved:
+        first[v].as_subclass(torch.Tensor).zero_()  # a caller editing its target in place
+    second = ds[i][1]
+    for k, v in saved.items():
+        assert torch.equal(second[k].as_subclass(torch.Tensor), v), k
+        assert second[k].untyped_storage().data_ptr() != first[k].untyped_storage().data_ptr(), k
+    np.testing.assert_allclose(second["boxes"].numpy(), _expected(rows[i][F.OBJECTS], F.OBJ_BBOX_XYXY), rtol=1e-6)
