@@ -54,6 +54,25 @@ def _fill_holes(mask: np.ndarray) -> np.ndarray:
     return ((flood[1:-1, 1:-1] != 2)).astype(np.uint8)
 
 
+def _merge_boxes(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, int, int]]:
+    """Union of overlapping ``(x0, y0, x1, y1)`` boxes (x1, y1 exclusive), until none overlap."""
+    out = list(boxes)
+    merged = True
+    while merged:
+        merged = False
+        res: list[tuple[int, int, int, int]] = []
+        for b in out:
+            for j, r in enumerate(res):
+                if b[0] < r[2] and r[0] < b[2] and b[1] < r[3] and r[1] < b[3]:
+                    res[j] = (min(b[0], r[0]), min(b[1], r[1]), max(b[2], r[2]), max(b[3], r[3]))
+                    merged = True
+                    break
+            else:
+                res.append(b)
+        out = res
+    return out
+
+
 class MotionDetector:
     """Moving-vehicle blobs by background subtraction.
 
@@ -159,6 +178,8 @@ class MotionDetector:
         self._strong_open = _disc(0.4 * work_px_per_m)
         self._ncc_win = max(3, int(round(1.0 * work_px_per_m)) | 1)
         self._ring_px = max(4, int(round(1.5 * work_px_per_m)))
+        # margin of a foreground tile: wider than the restoring dilation and the ghost test's ring
+        self._tile_pad = max(self._restore.shape[0], 16) + 2
         self._gain_scale = min(1.0, 2.0 / work_px_per_m)  # gain estimated at about 2 px/m
         self._gain_window = int(round(gain_window_m * work_px_per_m * self._gain_scale))
         # The plate's own sensor noise would be in every difference: smooth it away.
@@ -209,10 +230,7 @@ class MotionDetector:
                 f"frame {index}: plate_image has shape {img.shape}, expected ({plate_hw[0]}, {plate_hw[1]}, 3) "
                 f"(the plate grid) or ({work_hw[0]}, {work_hw[1]}, 3) (its work_size)"
             )
-        if img.shape[:2] == work_hw:
-            f = img.astype(np.float32)
-        else:
-            f = cv2.resize(img, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        f = img if img.shape[:2] == work_hw else cv2.resize(img, self.work_size, interpolation=cv2.INTER_AREA)
         if self.blur_frame:
             f = cv2.GaussianBlur(f, (5, 5), self.blur_px)
         valid = self._static_valid.copy()
@@ -227,7 +245,10 @@ class MotionDetector:
             valid &= cv2.erode(vsmall.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         if not valid.any():
             return Blobs.empty(index, time_s)
-        fn, bg = self._normalise(f, valid)
+        # uint8 from here on: the differences below are saturating subtractions
+        # (the negative side is 0, as wanted) at a quarter of float's memory traffic
+        fn = self._normalise(f, valid)
+        bg = self._bg8
         # Two-way neighbourhood distance: the frame against the range of the background
         # in a 3x3 neighbourhood and the background against the frame's. Resampling
         # blur and sub-pixel misalignment at sharp edges (lane paint, kerbs) fall
@@ -237,28 +258,31 @@ class MotionDetector:
         over = cv2.max(cv2.subtract(fn, self._bg_max), cv2.subtract(self._bg_min, fn))
         over = cv2.max(over, cv2.max(cv2.subtract(bg, cv2.dilate(fn, k3)), cv2.subtract(cv2.erode(fn, k3), bg)))
         c0, c1, c2 = cv2.split(over)
-        diff = cv2.max(cv2.max(cv2.max(c0, c1), c2), 0.0)
-        diff[~valid] = 0.0
+        diff = cv2.bitwise_and(cv2.max(cv2.max(c0, c1), c2), valid.view(np.uint8) * np.uint8(255))
         hi = np.maximum(self.k_sigma * self._noise_map(diff, valid), self.min_diff)
         lo = self.low_ratio * hi
-        fg = self._segment(diff, hi, lo)
+        # diff is integral: diff > t  <=>  diff > floor(t)
+        hi8 = np.clip(np.floor(hi), 0, 255).astype(np.uint8)
+        lo8 = np.clip(np.floor(lo), 0, 255).astype(np.uint8)
+        tiles = self._segment(diff, hi8, lo8)
         self._valid_now = valid
-        blobs = self._measure(fg, fn, bg, valid, lo, index, time_s)
+        blobs = self._measure(tiles, fn, bg, valid, lo, index, time_s)
         return blobs
 
     # -- steps ---------------------------------------------------------------
 
-    def _normalise(self, f: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _normalise(self, f: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """``(h, w, 3)`` uint8 frame of the work grid -> the same under the background's lighting."""
         gs = self._gain_scale
         gsize = (max(4, int(round(self.work_size[0] * gs))), max(4, int(round(self.work_size[1] * gs))))
-        fs = cv2.resize(f, gsize, interpolation=cv2.INTER_AREA)
+        fs = cv2.resize(f, gsize, interpolation=cv2.INTER_AREA).astype(np.float32)
         if self._bg_gain is None:
             self._bg_gain = cv2.resize(self._bg, gsize, interpolation=cv2.INTER_AREA)
         bs = self._bg_gain
         vs = cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool)
         gain = local_gain(fs, bs, vs, self._gain_window, self._fine_window)
-        gain = cv2.resize(gain, self.work_size, interpolation=cv2.INTER_LINEAR)
-        return cv2.divide(f, gain), self._bg
+        inv = cv2.resize(1.0 / gain, self.work_size, interpolation=cv2.INTER_LINEAR)
+        return cv2.multiply(f, inv, dtype=cv2.CV_8U)
 
     def _noise_map(self, diff: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """Robust local noise level of the difference (1.4826 x local median), same grid.
@@ -269,7 +293,7 @@ class MotionDetector:
         """
         gs = self._gain_scale
         gsize = (max(4, int(round(self.work_size[0] * gs))), max(4, int(round(self.work_size[1] * gs))))
-        small = cv2.resize(diff, gsize, interpolation=cv2.INTER_AREA)
+        small = cv2.resize(diff.astype(np.float32), gsize, interpolation=cv2.INTER_AREA)
         code = np.clip(small * 8.0, 0, 255).astype(np.uint8)
         neutral_fill(code, cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool))
         k = max(3, self._gain_window | 1)
@@ -278,34 +302,55 @@ class MotionDetector:
         sigma = cv2.resize(med.astype(np.float32) / 8.0 * 1.4826, self.work_size, interpolation=cv2.INTER_LINEAR)
         return sigma
 
-    def _segment(self, diff: np.ndarray, hi: float, lo: float) -> np.ndarray:
-        low = (diff > lo).astype(np.uint8)
-        low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self._close)
-        n, lab = cv2.connectedComponents(low, connectivity=8)
-        if n <= 1:
-            return np.zeros_like(low)
-        seeded = np.zeros(n, bool)
-        seeded[np.unique(lab[diff > hi])] = True
-        seeded[0] = False
-        fg = seeded[lab].astype(np.uint8)
-        fg = _fill_holes(fg)
-        core = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._core)
-        # Restore what the opening shaved off a vehicle (corners, mirrors) but no
-        # farther than the disc reaches, so passers-by do not join it.
-        fg = cv2.dilate(core, self._restore) & fg
-        return self._split(fg, diff, hi)
+    def _segment(self, diff: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
+        """Foreground as tiles ``(x0, y0, fg)``: uint8 masks of the work grid from ``(x0, y0)``.
 
-    def _split(self, fg: np.ndarray, diff: np.ndarray, hi: np.ndarray | float) -> np.ndarray:
+        ``diff``, ``hi`` and ``lo`` are uint8 maps of the work grid (difference, seed and
+        growing thresholds).
+
+        Hysteresis is global (components of ``diff > lo`` holding a pixel above
+        ``hi``); the rest (hole filling, the opening, the cuts between cores) is done
+        in padded boxes around the seeded components only, which hold every pixel
+        those steps could change: most of a frame is empty road.
+        """
+        low = cv2.compare(diff, lo, cv2.CMP_GT) // 255
+        low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self._close)
+        self._cores = np.zeros(diff.shape, bool)
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(low, connectivity=8)
+        if n <= 1:
+            return []
+        seeded = np.zeros(n, bool)
+        seeded[np.unique(lab[cv2.compare(diff, hi, cv2.CMP_GT).view(bool)])] = True
+        seeded[0] = False
+        ids = np.flatnonzero(seeded)
+        if ids.size == 0:
+            return []
+        H, W = diff.shape
+        pad = self._tile_pad
+        boxes = [(max(0, x - pad), max(0, y - pad), min(W, x + w + pad), min(H, y + h + pad)) for x, y, w, h in stats[ids, :4].tolist()]
+        tiles = []
+        for x0, y0, x1, y1 in _merge_boxes(boxes):
+            fg = seeded[lab[y0:y1, x0:x1]].astype(np.uint8)
+            fg = _fill_holes(fg)
+            core = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._core)
+            # Restore what the opening shaved off a vehicle (corners, mirrors) but no
+            # farther than the disc reaches, so passers-by do not join it.
+            fg = cv2.dilate(core, self._restore) & fg
+            fg = self._split(fg, diff[y0:y1, x0:x1], hi[y0:y1, x0:x1], (x0, y0))
+            tiles.append((x0, y0, fg))
+        return tiles
+
+    def _split(self, fg: np.ndarray, diff: np.ndarray, hi: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
         """Cut blobs that hold two or more vehicle-sized cores of strong difference.
 
         Vehicles side by side or nose to tail are joined only by the weak blur
         between them; each strong core that could be a vehicle on its own becomes a
         marker, every blob pixel goes to its nearest marker, and a line is cut
-        between pixels of different markers.
+        between pixels of different markers. ``fg``, ``diff`` and ``hi`` are one tile,
+        whose top-left corner is ``origin`` on the work grid.
         """
         strong = cv2.morphologyEx(((diff > hi) & (fg > 0)).astype(np.uint8), cv2.MORPH_OPEN, self._strong_open)
         n, lab, stats, _ = cv2.connectedComponentsWithStats(strong, connectivity=4)
-        self._cores = np.zeros(fg.shape, bool)
         if n <= 1:
             return fg
         min_len = self.size_fraction * self.min_length_m / self._work_m_per_px
@@ -319,7 +364,8 @@ class MotionDetector:
             (_, _), (rw, rh), _ = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
             markers[i] = max(rw, rh) + 1 >= min_len and min(rw, rh) + 1 >= min_wid
         seeds = markers[lab]
-        self._cores = seeds
+        x0, y0 = origin
+        self._cores[y0 : y0 + fg.shape[0], x0 : x0 + fg.shape[1]] |= seeds
         if markers.sum() < 2:
             return fg
         nb, blob, bstats, _ = cv2.connectedComponentsWithStats(fg, connectivity=4)
@@ -342,9 +388,10 @@ class MotionDetector:
             out[y : y + h, x : x + w][cut & inside] = 0
         return out
 
-    def _measure(self, fg: np.ndarray, fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, lo: np.ndarray, index: int, time_s: float) -> Blobs:
-        n, lab, stats, cents = cv2.connectedComponentsWithStats(fg, connectivity=4)  # 4: the cuts of _split are 4-connected
-        if n <= 1:
+    def _measure(
+        self, tiles: list[tuple[int, int, np.ndarray]], fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, lo: np.ndarray, index: int, time_s: float
+    ) -> Blobs:
+        if not tiles:
             self._ghost_hist = []
             self._passed = []
             return Blobs.empty(index, time_s)
@@ -355,52 +402,59 @@ class MotionDetector:
         keep_boxes, keep_masks, areas, lengths, widths, edges, centroids = [], [], [], [], [], [], []
         ghosts: list[np.ndarray] = []
         passed: list[tuple[int, int, int, int, int]] = []
-        for i in range(1, n):
-            x, y, w, h, area = (int(v) for v in stats[i])
-            crop = lab[y : y + h, x : x + w] == i
-            cu, cv = (cents[i][0] + 0.5) / sx - 0.5, (cents[i][1] + 0.5) / sy - 0.5  # pixel centres
-            mpp = float(self.ground_map.metres_per_pixel(np.array([[cu, cv]]))[0])
-            mpp_w = mpp / self.scale  # metres per working pixel
-            area_m2 = area * mpp_w * mpp_w
-            ys, xs = np.nonzero(crop)
-            rect = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
-            rw, rh = rect[1]
-            length_m = (max(rw, rh) + 1.0) * mpp_w
-            width_m = (min(rw, rh) + 1.0) * mpp_w
-            fill = area / max(1.0, (rw + 1.0) * (rh + 1.0))
-            touches = bool(near_edge[y : y + h, x : x + w][crop].any())
-            f = self.size_fraction * (0.5 if touches else 1.0)
-            if width_m < self.size_fraction * self.min_width_m * (0.7 if touches else 1.0):
-                continue
-            if length_m < f * self.min_length_m or area_m2 < f * self.min_length_m * self.min_width_m:
-                continue
-            if fill < self.min_fill:
-                continue
-            if not touches and length_m < self.min_aspect * width_m:  # vehicles are longer than wide; groups of people are not
-                continue
-            if self.require_core and not touches and not self._cores[y : y + h, x : x + w][crop].any():
-                continue  # no vehicle-sized core of strong difference: a halo (a pedestrian's trail), not a body
-            age = self._verdict_age((x, y, x + w, y + h))
-            if age is None:
-                if self.ground_ncc is not None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2):
-                    continue  # the ground seen through a shadow or a gain change, no vehicle in it
-                if self._is_ghost(fn, bg, lab, i, (x, y, w, h)):
-                    ghosts.append(lab == i)
+        for tx, ty, tile in tiles:
+            n, lab, stats, cents = cv2.connectedComponentsWithStats(tile, connectivity=4)  # 4: the cuts of _split are 4-connected
+            th, tw = tile.shape
+            fn_t, bg_t = fn[ty : ty + th, tx : tx + tw], bg[ty : ty + th, tx : tx + tw]
+            for i in range(1, n):
+                xl, yl, w, h, area = (int(v) for v in stats[i])
+                x, y = xl + tx, yl + ty
+                crop = lab[yl : yl + h, xl : xl + w] == i
+                cu, cv = (cents[i][0] + tx + 0.5) / sx - 0.5, (cents[i][1] + ty + 0.5) / sy - 0.5  # pixel centres
+                mpp = float(self.ground_map.metres_per_pixel(np.array([[cu, cv]]))[0])
+                mpp_w = mpp / self.scale  # metres per working pixel
+                area_m2 = area * mpp_w * mpp_w
+                ys, xs = np.nonzero(crop)
+                rect = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
+                rw, rh = rect[1]
+                length_m = (max(rw, rh) + 1.0) * mpp_w
+                width_m = (min(rw, rh) + 1.0) * mpp_w
+                fill = area / max(1.0, (rw + 1.0) * (rh + 1.0))
+                touches = bool(near_edge[y : y + h, x : x + w][crop].any())
+                f = self.size_fraction * (0.5 if touches else 1.0)
+                if width_m < self.size_fraction * self.min_width_m * (0.7 if touches else 1.0):
                     continue
-                age = 0
-            passed.append((x, y, x + w, y + h, age + 1))
-            u0 = int(np.floor(x / sx))
-            v0 = int(np.floor(y / sy))
-            u1 = min(wp, int(np.ceil((x + w) / sx)))
-            v1 = min(hp, int(np.ceil((y + h) / sy)))
-            m = cv2.resize(crop.astype(np.uint8) * 255, (u1 - u0, v1 - v0), interpolation=cv2.INTER_LINEAR) >= 128
-            keep_boxes.append((u0, v0, u1, v1))
-            keep_masks.append(m)
-            areas.append(area_m2)
-            lengths.append(length_m)
-            widths.append(width_m)
-            edges.append(touches)
-            centroids.append((cu, cv))
+                if length_m < f * self.min_length_m or area_m2 < f * self.min_length_m * self.min_width_m:
+                    continue
+                if fill < self.min_fill:
+                    continue
+                if not touches and length_m < self.min_aspect * width_m:  # vehicles are longer than wide; groups of people are not
+                    continue
+                if self.require_core and not touches and not self._cores[y : y + h, x : x + w][crop].any():
+                    continue  # no vehicle-sized core of strong difference: a halo (a pedestrian's trail), not a body
+                age = self._verdict_age((x, y, x + w, y + h))
+                if age is None:
+                    if self.ground_ncc is not None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2):
+                        continue  # the ground seen through a shadow or a gain change, no vehicle in it
+                    if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):
+                        full = np.zeros(fn.shape[:2], bool)
+                        full[ty : ty + th, tx : tx + tw] = lab == i
+                        ghosts.append(full)
+                        continue
+                    age = 0
+                passed.append((x, y, x + w, y + h, age + 1))
+                u0 = int(np.floor(x / sx))
+                v0 = int(np.floor(y / sy))
+                u1 = min(wp, int(np.ceil((x + w) / sx)))
+                v1 = min(hp, int(np.ceil((y + h) / sy)))
+                m = cv2.resize(crop.astype(np.uint8) * 255, (u1 - u0, v1 - v0), interpolation=cv2.INTER_LINEAR) >= 128
+                keep_boxes.append((u0, v0, u1, v1))
+                keep_masks.append(m)
+                areas.append(area_m2)
+                lengths.append(length_m)
+                widths.append(width_m)
+                edges.append(touches)
+                centroids.append((cu, cv))
         self._absorb(ghosts, fn)
         self._passed = passed
         if not keep_boxes:
@@ -540,8 +594,9 @@ class MotionDetector:
     def _update_range(self) -> None:
         self._bg_gain = None
         k = np.ones((3, 3), np.uint8)
-        self._bg_min = cv2.erode(self._bg, k)
-        self._bg_max = cv2.dilate(self._bg, k)
+        self._bg8 = np.clip(self._bg + 0.5, 0, 255).astype(np.uint8)
+        self._bg_min = cv2.erode(self._bg8, k)
+        self._bg_max = cv2.dilate(self._bg8, k)
 
     def _absorb(self, ghosts: list[np.ndarray], fn: np.ndarray) -> None:
         """Count consecutive sightings of each ghost; write persistent ones into the background."""
