@@ -161,8 +161,6 @@ class FrameBlock:
     jpeg: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     image_paths: np.ndarray | None = None
     image_dir: Path | None = None
-    scalar_names: tuple[str, ...] = ()
-    scalars: np.ndarray | None = None
     frame_columns: dict[str, np.ndarray] | None = None
     # per downscale: every row's target tensors (views of block-wide copies) and which rows were handed out
     _row_tensors: dict = field(default_factory=dict, repr=False, compare=False)
@@ -246,10 +244,6 @@ class FrameBlock:
                 objects = {k: v[keep] for k, v in objects.items()}
                 labels = labels[keep]
 
-        # the float scalar fields side by side, so a sample takes them with one copy
-        scalar_names = tuple(k for k, v in objects.items() if k not in _SPECIAL and v.ndim == 1 and v.dtype == np.float32)
-        scalars = np.stack([objects[k] for k in scalar_names], axis=1) if scalar_names else None
-
         jpeg = image_paths = None
         if F.IMAGE in names:
             img = dict(_object_struct_fields(table.column(F.IMAGE).combine_chunks()))
@@ -260,7 +254,7 @@ class FrameBlock:
         return cls(
             source=source, num_rows=n, columns=columns, camera=camera, obj_offsets=offsets,
             objects=objects, labels=labels, jpeg=jpeg, image_paths=image_paths, image_dir=image_dir,
-            scalar_names=scalar_names, scalars=scalars, frame_columns=_frame_columns(columns, camera),
+            frame_columns=_frame_columns(columns, camera),
         )  # fmt: skip
 
     # -- per row ------------------------------------------------------------------
@@ -326,11 +320,19 @@ class FrameBlock:
         once for all rows (one copy per field per row group, not per sample); a row asked
         for again gets copies, so no two targets ever share memory.
         """
-        tensors, served = self._row_tensors.get(downscale) or self._build_row_tensors(downscale)
+        built = self._row_tensors.get(downscale)
+        if built is None:
+            built = self._row_tensors[downscale] = (self._tensors(downscale, 0, self.num_rows), np.zeros(self.num_rows, bool))
+        tensors, served = built
+        k = r
+        if served[r]:
+            # the first copy went out (and may have been edited): build this one from the block's arrays
+            tensors, k = self._tensors(downscale, r, r + 1), 0
+        served[r] = True
         canvas = self.canvas_size(r, downscale)
         out: dict = {}
         for key, kind, rows in tensors:
-            v = rows[r] if not served[r] or kind == "value" else rows[r].clone()
+            v = rows[k]
             if kind == "xyxy":
                 out[key] = tv_tensors.BoundingBoxes(v, format="XYXY", canvas_size=canvas)
             elif kind == "quads":
@@ -339,16 +341,16 @@ class FrameBlock:
                 out[key] = tv_tensors.KeyPoints(v, canvas_size=canvas)
             else:
                 out[key] = v
-        served[r] = True
         return out
 
-    def _build_row_tensors(self, downscale: int) -> tuple[list, np.ndarray]:
-        """``([(key, kind, per-row tensors)], served (num_rows,) bool)`` for one ``downscale``, in target key order."""
-        objects = self.objects
-        sizes = np.diff(self.obj_offsets).tolist()
+    def _tensors(self, downscale: int, a: int, b: int) -> list[tuple[str, str, Sequence]]:
+        """``[(key, kind, per-row values)]`` of rows ``[a, b)`` in target key order: views of one new copy per field."""
+        lo, hi = int(self.obj_offsets[a]), int(self.obj_offsets[b])
+        objects = {k: v[lo:hi] for k, v in self.objects.items()}
+        sizes = np.diff(self.obj_offsets[a : b + 1]).tolist()
 
         def per_object(arr: np.ndarray, shape: tuple[int, ...] | None = None) -> tuple[torch.Tensor, ...]:
-            t = torch.from_numpy(np.array(arr))  # a copy: the block's arrays may be views of Arrow memory
+            t = torch.from_numpy(np.array(arr))  # a copy: the block's arrays stay as read
             return (t.reshape(-1, *shape) if shape else t).split_with_sizes(sizes)
 
         def pixels(name: str) -> np.ndarray:
@@ -356,7 +358,7 @@ class FrameBlock:
             return objects[name] * np.float32(1.0 / downscale) if downscale != 1 else objects[name]
 
         def per_frame(arr: np.ndarray) -> tuple[torch.Tensor, ...]:
-            return torch.from_numpy(np.array(arr)).unbind(0)
+            return torch.from_numpy(np.array(arr[a:b])).unbind(0)
 
         tensors = [(BOXES, "xyxy", per_object(pixels(F.OBJ_BBOX_XYXY)))]
         if F.OBJ_QUAD_PX in objects:
@@ -364,30 +366,27 @@ class FrameBlock:
             tensors.append((QUAD_POINTS, "points", per_object(pixels(F.OBJ_QUAD_PX))))
         if F.OBJ_CUBOID_PX in objects:
             tensors.append((CUBOIDS, "points", per_object(pixels(F.OBJ_CUBOID_PX))))
-        tensors.append((LABELS, "tensor", per_object(self.labels)))
+        tensors.append((LABELS, "tensor", per_object(self.labels[lo:hi])))
         tensors.append((TRACK_IDS, "tensor", per_object(objects[F.OBJ_TRACK_ID])))
-        for name in self.scalar_names:
-            tensors.append((name, "tensor", per_object(objects[name])))
         for name, arr in objects.items():
-            if name not in _SPECIAL and name not in self.scalar_names:
+            if name not in _SPECIAL:
                 tensors.append((name, "tensor", per_object(arr)))
         for name, col in self.frame_columns.items():
             tensors.append((name, "tensor", per_frame(col)))
         if F.CAPTURE_ID in self.columns:
-            tensors.append((F.CAPTURE_ID, "value", self.columns[F.CAPTURE_ID]))
+            tensors.append((F.CAPTURE_ID, "value", self.columns[F.CAPTURE_ID][a:b]))
         if self.camera:
             cam = self.camera
-            K = np.array(cam["K"])
+            K = np.array(cam["K"][a:b])
             if downscale != 1:
                 K[:, :2] /= downscale
-            tensors.append(("camera_K", "tensor", per_frame(K)))
+            tensors.append(("camera_K", "tensor", torch.from_numpy(K).unbind(0)))
             tensors.append(("camera_R", "tensor", per_frame(cam["R"])))
             tensors.append(("camera_t", "tensor", per_frame(cam["t"])))
-            d_sizes = np.diff(cam["distortion_offsets"]).tolist()
-            tensors.append(("camera_distortion", "tensor", torch.from_numpy(np.array(cam["distortion"])).split_with_sizes(d_sizes)))
-        built = (tensors, np.zeros(self.num_rows, dtype=bool))
-        self._row_tensors[downscale] = built
-        return built
+            d_off = cam["distortion_offsets"][a : b + 1]
+            d = torch.from_numpy(np.array(cam["distortion"][d_off[0] : d_off[-1]]))
+            tensors.append(("camera_distortion", "tensor", d.split_with_sizes(np.diff(d_off).tolist())))
+        return tensors
 
     def num_objects(self, r: int) -> int:
         return int(self.obj_offsets[r + 1] - self.obj_offsets[r])
