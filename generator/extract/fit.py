@@ -149,6 +149,7 @@ class _Template:
         self.fg_count = 0
         self.seen = 0
         self.flipped = False
+        self.angle: float | None = None  # plate angle of the template's x axis at its last confident frame
         self._build()
 
     def _build(self) -> None:
@@ -183,6 +184,8 @@ class _Template:
         self.ratio_sum = self.ratio_sum[::-1, ::-1].copy()
         self.follow = self.follow[:, ::-1, ::-1].copy()
         self.flipped = not self.flipped
+        if self.angle is not None:
+            self.angle += np.pi
         self._build()
 
     def affine(self, center: np.ndarray, angle: float) -> np.ndarray:
@@ -299,6 +302,8 @@ class OrientedBoxFitter:
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
         self._templates: dict[int, _Template] = {}
         self._retired: dict[int, _Template] = {}
+        self._learned = 0
+        self._sun: tuple[int, np.ndarray | None] = (-1, None)
 
     # -- public ---------------------------------------------------------------
 
@@ -600,6 +605,8 @@ class OrientedBoxFitter:
 
     def _learn(self, tid, tpl: _Template, gray, bg, c, a, blobs, bi, priors, k) -> None:
         A = tpl.affine(c, a)
+        tpl.angle = float(a)
+        self._learned += 1
         if tpl.count < self.template_frames:
             chip = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                   borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
@@ -627,104 +634,170 @@ class OrientedBoxFitter:
     def _estimate_body(self, tpl: _Template, angle_rad: float | None = None) -> BodyGeometry:
         if tpl.fg_count < 1:
             return tpl.coarse
-        coverage = tpl.fg_sum / tpl.fg_count
-        shadow = None
-        k = self.shadow_ratio_estimate()
-        if k is not None:
-            often = tpl.cand_sum >= 0.5 * tpl.fg_count
-            mean_ratio = tpl.ratio_sum / np.maximum(tpl.cand_sum, 1.0)
-            # penumbra pixels are lighter than the umbra: the band reaches further up than down
-            shadow = often & (mean_ratio >= k - self.shadow_band) & (mean_ratio <= max(k + 2.0 * self.shadow_band, 1.0 - self.shadow_band))
-            shadow = _attached_to_outside(shadow, coverage < 0.5)
+        coverage, shadow = self._shadow_maps(tpl)
+        sides = (True, True, True, True)
+        sun = self.shadow_direction()
+        if shadow is not None and sun is not None and tpl.angle is not None:
+            # the capture's one sun: a shadow can only lie on the sides facing away from it
+            ca, sa = np.cos(tpl.angle), np.sin(tpl.angle)
+            dx, dy = ca * sun[0] + sa * sun[1], -sa * sun[0] + ca * sun[1]
+            sides = (dx < -0.15, dx > 0.15, dy < -0.15, dy > 0.15)
         coverage = np.where(_follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr), 0.0, coverage)
-        body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow)
+        body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow, shadow_sides=sides)
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
 
+    def _shadow_maps(self, tpl: _Template) -> tuple[np.ndarray, np.ndarray | None]:
+        """A template's coverage map and its shadow-like pixels attached to the outside (None: no shadow ratio yet)."""
+        coverage = tpl.fg_sum / max(tpl.fg_count, 1)
+        k = self.shadow_ratio_estimate()
+        if k is None:
+            return coverage, None
+        often = tpl.cand_sum >= 0.3 * tpl.fg_count
+        mean_ratio = tpl.ratio_sum / np.maximum(tpl.cand_sum, 1.0)
+        # penumbra pixels are lighter than the umbra: the band reaches further up than down
+        hi = max(k + 2.0 * self.shadow_band, 1.0 - self.shadow_band)
+        shadow = often & (mean_ratio >= k - self.shadow_band) & (mean_ratio <= hi)
+        return coverage, _attached_to_outside(shadow, coverage < 0.5)
 
-def _trim_cast_shadow(coverage: np.ndarray, shadow: np.ndarray, skip: int = 4) -> tuple[np.ndarray, tuple[bool, bool, bool, bool]]:
+    def shadow_direction(self, min_tracks: int = 2, min_agreement: float = 0.6) -> np.ndarray | None:
+        """Unit plate vector from a vehicle towards its cast shadow, voted over every track (None: no consensus).
+
+        Each track with a shadow beyond its outline votes with the direction of its
+        shadow's excess (see :func:`_shadow_excess`); the sun is one for the whole
+        capture, so the votes agree where they are shadows, and a vehicle's own dark
+        paint, which may lie on any side, does not carry the vote.
+        """
+        if self._sun[0] == self._learned:
+            return self._sun[1]
+        votes = []
+        for tpl in list(self._templates.values()) + list(self._retired.values()):
+            if tpl.fg_count < 5 or tpl.angle is None:
+                continue
+            coverage, shadow = self._shadow_maps(tpl)
+            if shadow is None:
+                break
+            ex = _shadow_excess(coverage >= 0.5, shadow)
+            if ex is None:
+                continue
+            vx, vy = ex[1] - ex[0], ex[3] - ex[2]
+            if np.hypot(vx, vy) < 1.0:
+                continue
+            ca, sa = np.cos(tpl.angle), np.sin(tpl.angle)
+            v = np.array([ca * vx - sa * vy, sa * vx + ca * vy])
+            votes.append(v / np.linalg.norm(v))
+        sun = None
+        if len(votes) >= min_tracks:
+            mean = np.mean(votes, axis=0)
+            if np.linalg.norm(mean) >= min_agreement:
+                sun = mean / np.linalg.norm(mean)
+        self._sun = (self._learned, sun)
+        return sun
+
+
+def _shadow_excess(core: np.ndarray, shadow: np.ndarray, skip: int = 4) -> tuple[float, float, float, float] | None:
+    """Depth of the shadow band beyond what the opposite side shows, per side (low column, high column, low row, high row).
+
+    See :func:`_trim_cast_shadow`. None when the map covers too little.
+    """
+    rows = np.flatnonzero(core.any(axis=1))
+    cols = np.flatnonzero(core.any(axis=0))
+    if rows.size < 4 or cols.size < 4:
+        return None
+    out = []
+    for axis in (0, 1):
+        c, sh = (core, shadow) if axis == 0 else (core.T, shadow.T)
+        lines = _central(rows if axis == 0 else cols)
+        lo = np.zeros(lines.size)
+        hi = np.zeros(lines.size)
+        for n, i in enumerate(lines):
+            on = np.flatnonzero(c[i])
+            if on.size:
+                seg = sh[i, on[0] : on[-1] + 1]
+                lo[n], hi[n] = _edge_run(seg, skip), _edge_run(seg[::-1], skip)
+        d_lo, d_hi = float(np.median(lo)), float(np.median(hi))
+        out += [max(d_lo - d_hi, 0.0), max(d_hi - d_lo, 0.0)]
+    return tuple(out)
+
+
+def _central(idx: np.ndarray) -> np.ndarray:
+    """The central half of a sorted index range."""
+    span = idx[-1] - idx[0]
+    return idx[np.abs(idx - 0.5 * (idx[0] + idx[-1])) <= 0.25 * span]
+
+
+def _trim_cast_shadow(
+    coverage: np.ndarray, shadow: np.ndarray, skip: int = 4, sides: tuple[bool, bool, bool, bool] = (True, True, True, True)
+) -> tuple[np.ndarray, tuple[bool, bool, bool, bool]]:
     """Remove a cast shadow from one end and one side of a body's coverage map.
 
-    ``shadow`` marks shadow-like pixels (see :meth:`OrientedBoxFitter._estimate_body`).
+    ``shadow`` marks shadow-like pixels (see :meth:`OrientedBoxFitter._shadow_maps`).
     The sun casts a vehicle's shadow beyond its outline on at most one end and one
     side; a dark rim of the body itself looks alike on every side. So on each of the
     four sides the depth of the shadow-like band inward from the coverage edge is
     measured (median over the central half of the lines), and only the excess over
-    the opposite side's depth is shadow: it is cut from the map on that side.
+    the opposite side's depth is shadow (:func:`_shadow_excess`): it is cut from the
+    map on that side, line by line, no deeper than that line's own band.
 
     Args:
         coverage: ``(h, w)`` soft foreground map in the body-aligned template frame
             (columns along the body, rows across).
         shadow: ``(h, w)`` bool.
-        skip: a shadow band may start this many samples inside the coverage edge (a
-            blurred or grown mask edge).
+        skip: a shadow band may start, and may pause, this many samples inside the
+            coverage edge (a blurred or grown mask edge, pixels a frame's test missed).
+            No cut goes deeper than 30 % of the map's extent on its axis (a dark body
+            that looks like shadow end to end is not cut away).
+        sides: which sides may hold a shadow (low column, high column, low row, high
+            row), e.g. those facing away from the capture's sun.
     Returns:
         ``(coverage, trimmed)``: the map with the shadow bands cleared, and which
-        sides were cut, in the order (low column, high column, low row, high row).
+        sides were cut, in the same order.
     """
     cov = np.asarray(coverage, dtype=np.float64).copy()
     core = cov >= 0.5
-    rows = np.flatnonzero(core.any(axis=1))
-    cols = np.flatnonzero(core.any(axis=0))
-    if rows.size < 4 or cols.size < 4:
+    excess = _shadow_excess(core, shadow, skip)
+    if excess is None:
         return cov, (False, False, False, False)
-
-    def runs(mask: np.ndarray, lines: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        # per line (row of ``mask``): first/last covered index and the shadow run inward from each
-        lo = np.full(lines.size, -1)
-        hi = np.full(lines.size, -1)
-        run_lo = np.zeros(lines.size, int)
-        run_hi = np.zeros(lines.size, int)
-        for n, i in enumerate(lines):
-            on = np.flatnonzero(mask[0][i])
-            if on.size == 0:
-                continue
-            lo[n], hi[n] = on[0], on[-1]
-            sh = mask[1][i, lo[n] : hi[n] + 1]
-            run_lo[n], run_hi[n] = _edge_run(sh, skip), _edge_run(sh[::-1], skip)
-        return lo, hi, run_lo, run_hi
-
-    def central(idx: np.ndarray) -> np.ndarray:
-        span = idx[-1] - idx[0]
-        return idx[np.abs(idx - 0.5 * (idx[0] + idx[-1])) <= 0.25 * span]
-
     trimmed = [False, False, False, False]
     for axis in (0, 1):  # 0: along the rows (column ends), 1: along the columns (row sides)
-        m = (core, shadow) if axis == 0 else (core.T, shadow.T)
-        lines = central(rows if axis == 0 else cols)
-        _, _, run_lo, run_hi = runs(m, lines)
-        d_lo, d_hi = float(np.median(run_lo)), float(np.median(run_hi))
-        excess_lo, excess_hi = int(round(d_lo - d_hi)), int(round(d_hi - d_lo))
-        all_lines = np.arange(m[0].shape[0])
-        lo, hi, r_lo, r_hi = runs(m, all_lines)
+        c, sh = (core, shadow) if axis == 0 else (core.T, shadow.T)
         target = cov if axis == 0 else cov.T  # a view: writes go to cov
-        for side, excess in ((0, excess_lo), (1, excess_hi)):
-            if excess < 1:
+        extent = np.flatnonzero(c.any(axis=0))
+        cap = 0.3 * (extent[-1] - extent[0] + 1) if extent.size else 0.0
+        for side in (0, 1):
+            depth = int(round(min(excess[2 * axis + side], cap)))
+            if depth < 1 or not sides[2 * axis + side]:
                 continue
             trimmed[2 * axis + side] = True
-            for n in all_lines:
-                if lo[n] < 0:
+            for n in range(c.shape[0]):
+                on = np.flatnonzero(c[n])
+                if on.size == 0:
                     continue
+                seg = sh[n, on[0] : on[-1] + 1]
                 if side == 0:
-                    cut = min(int(r_lo[n]), excess)
+                    cut = min(_edge_run(seg, skip), depth)
                     if cut:
-                        target[n, : lo[n] + cut] = 0.0
+                        target[n, : on[0] + cut] = 0.0
                 else:
-                    cut = min(int(r_hi[n]), excess)
+                    cut = min(_edge_run(seg[::-1], skip), depth)
                     if cut:
-                        target[n, hi[n] - cut + 1 :] = 0.0
+                        target[n, on[-1] - cut + 1 :] = 0.0
     return cov, tuple(trimmed)
 
 
 def _edge_run(line: np.ndarray, skip: int = 4) -> int:
-    """Depth of the run of True from the start of ``line``, which may begin up to ``skip`` pixels in (a blurred edge)."""
-    on = np.flatnonzero(line[: skip + 1])
-    if on.size == 0:
+    """Depth of the run of True from the start of ``line``.
+
+    The run may begin up to ``skip`` samples in (a blurred or grown mask edge) and
+    bridge gaps of up to ``skip`` samples (pixels the per-frame test missed).
+    """
+    on = np.flatnonzero(line)
+    if on.size == 0 or on[0] > skip:
         return 0
-    start = int(on[0])
-    off = np.flatnonzero(~line[start:])
-    return start + (int(off[0]) if off.size else line.size - start)
+    jumps = np.flatnonzero(np.diff(on) > skip + 1)
+    last = on[jumps[0]] if jumps.size else on[-1]
+    return int(last) + 1
 
 
 def _attached_to_outside(shadow: np.ndarray, outside: np.ndarray) -> np.ndarray:
@@ -784,6 +857,7 @@ def body_from_coverage(
     image: np.ndarray | None = None,
     search_px: float = 4.0,
     shadow: np.ndarray | None = None,
+    shadow_sides: tuple[bool, bool, bool, bool] = (True, True, True, True),
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -799,6 +873,8 @@ def body_from_coverage(
             the cast shadow is cut from one end and one side in the body's own axes
             (:func:`_trim_cast_shadow`), and the axis of a map without a given angle
             is measured again without it.
+        shadow_sides: the sides of the template frame a shadow may lie on (low column,
+            high column, low row, high row).
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -844,7 +920,7 @@ def body_from_coverage(
         if shadow is None:
             break
         sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-        aligned, trimmed = _trim_cast_shadow(aligned, sh, skip=int(round(4.0 / step)))
+        aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(4.0 / step)), shadow_sides)
         if angle_rad is not None or attempt == 1 or not any(trimmed):
             break
         # the shadow tilted the moments: measure the axis again on the body alone
@@ -870,7 +946,7 @@ def body_from_coverage(
             aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             if shadow is not None:
                 sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-                aligned, trimmed = _trim_cast_shadow(aligned, sh, skip=int(round(4.0 / step)))
+                aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(4.0 / step)), shadow_sides)
     inward = trimmed
     rows_on = aligned.max(axis=1) >= 0.5
     cols_on = aligned.max(axis=0) >= 0.5
@@ -1079,7 +1155,10 @@ def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float]
     if img.ndim == 3:
         r = img / np.maximum(back, 4.0)
         lum = r.mean(axis=2)
-        neutral = (r.max(axis=2) - r.min(axis=2)) <= 0.25 * np.maximum(lum, 1e-3) + 0.05
+        # every channel dimmed by the same factor, within the grey levels that 4:2:0 chroma
+        # and compression noise leave in dark pixels (a ratio alone amplifies them there)
+        dev = np.abs(img - lum[..., None] * back).max(axis=2)
+        neutral = dev <= 0.2 * lum * back.mean(axis=2) + 10.0
         gi, gb = img.mean(axis=2), back.mean(axis=2)
     else:
         lum = img / np.maximum(back, 4.0)

@@ -196,3 +196,17 @@ def test_symmetry_turn_finds_the_axis_of_a_mirror_symmetric_vehicle(tilt_deg):
     turn = _symmetry_turn(img, mask, tuple(centre), 0.0)
     assert turn is not None
     assert np.rad2deg(turn) == pytest.approx(tilt_deg, abs=0.1)
+
+
+def test_cast_shadow_is_cut_only_on_the_sides_facing_away_from_the_sun():
+    from truebox.generator.extract.fit import _trim_cast_shadow
+
+    cov = np.zeros((40, 80))
+    cov[10:30, 10:66] = 1.0  # a 50 px body with 6 px of shadow-like band at the high-column end
+    shadow = np.zeros((40, 80), bool)
+    shadow[10:30, 60:66] = True
+    cut, trimmed = _trim_cast_shadow(cov, shadow, skip=2, sides=(True, True, True, True))
+    assert trimmed[1] and np.flatnonzero(cut[20] >= 0.5)[-1] == 59
+    # the sun is behind that end: the dark band is the vehicle's own, it stays
+    kept, trimmed = _trim_cast_shadow(cov, shadow, skip=2, sides=(True, False, True, True))
+    assert trimmed == (False, False, False, False) and np.array_equal(kept, cov)
