@@ -4,7 +4,11 @@ Prints, in one run:
   * registration RMS (plate px) against the true frame -> plate homography, over a
     grid on the frame's road area, per capture;
   * detection recall over fully visible vehicle-frames and precision over blobs, per
-    capture (synthetic scenarios and replay captures of every VCI-DUT clip);
+    capture (synthetic scenarios and replay captures of every VCI-DUT clip). A blob
+    is false unless it is matched to a vehicle (box IoU >= 0.3) or is (part of) one:
+    half of it lies on a vehicle's box or it covers half of what the frame shows of
+    one. ``fp_iou`` counts the older, looser rule (no box IoU above 0.05 with any
+    vehicle) for comparison;
   * throughput of decode only vs decode + stabilise + detect on the same H.264 file,
     and their ratio.
 
@@ -55,6 +59,35 @@ def _greedy(iou: np.ndarray, thr: float) -> list[tuple[int, int]]:
     return pairs
 
 
+def _coverage_box(valid: np.ndarray) -> np.ndarray:
+    """``[u0, v0, u1, v1]`` bounding box of the plate pixels a frame covers."""
+    vs, us = np.nonzero(valid)
+    if us.size == 0:
+        return np.zeros(4)
+    return np.array([us.min(), vs.min(), us.max() + 1, vs.max() + 1], float)
+
+
+def _clip(boxes: np.ndarray, to: np.ndarray) -> np.ndarray:
+    out = boxes.copy()
+    out[:, [0, 2]] = np.clip(out[:, [0, 2]], to[0], to[2])
+    out[:, [1, 3]] = np.clip(out[:, [1, 3]], to[1], to[3])
+    return out
+
+
+def _explained(blob: np.ndarray, truth: np.ndarray, cover: np.ndarray) -> bool:
+    """Whether a blob box is (part of) one of the truth vehicles (see evaluate_capture)."""
+    if truth.size == 0:
+        return False
+    b = _clip(blob[None, :], cover)[0]
+    t = _clip(truth, cover)
+    iw = np.clip(np.minimum(t[:, 2], b[2]) - np.maximum(t[:, 0], b[0]), 0, None)
+    ih = np.clip(np.minimum(t[:, 3], b[3]) - np.maximum(t[:, 1], b[1]), 0, None)
+    inter = iw * ih
+    area_b = max((b[2] - b[0]) * (b[3] - b[1]), 1e-9)
+    area_t = np.maximum((t[:, 2] - t[:, 0]) * (t[:, 3] - t[:, 1]), 1e-9)
+    return bool(np.any((inter >= 0.5 * area_b) | (inter >= 0.5 * area_t)))
+
+
 def evaluate_capture(spec_path: Path, iou_thr: float = 0.3, max_frames: int | None = None) -> dict:
     """Registration error and detection recall / precision of one synthetic capture."""
     import pyarrow.parquet as pq
@@ -72,7 +105,7 @@ def evaluate_capture(spec_path: Path, iou_thr: float = 0.3, max_frames: int | No
     for f, c, vis in zip(truth["frame"], truth["corners_px"], truth["visible"]):
         by_frame.setdefault(int(f), []).append((np.asarray(c).reshape(4, 2), bool(vis)))
     reg_err, n_bad = [], 0
-    tp = fn = fp = 0
+    tp = fn = fp = fp_old = 0
     n_frames = 0
     t0 = time.perf_counter()
     grid = None
@@ -103,11 +136,20 @@ def evaluate_capture(spec_path: Path, iou_thr: float = 0.3, max_frames: int | No
         matched_b = {j for _, j in pairs}
         tp += sum(1 for i in matched_t if vis[i])
         fn += int(vis.sum()) - sum(1 for i in matched_t if vis[i])
-        # a blob that overlaps any truth box (visible or not) is not a false detection
+        # A blob is a false one unless it is matched or it is (part of) a vehicle: at
+        # least half of the blob lies on a vehicle's box, or it covers at least half of
+        # what the frame shows of one (a truncated vehicle with its shadow). Boxes are
+        # clipped to the frame's coverage first. A detached shadow or an edge piece of
+        # lighting counts as false, however near a vehicle it is.
+        cover = _coverage_box(d.valid_mask) if len(d.blobs) else None
         iou_any = _box_iou(d.blobs.boxes_xyxy, boxes_t)
         for j in range(len(d.blobs)):
-            if j not in matched_b and not (iou_any[j] > 0.05).any():
+            if j in matched_b:
+                continue
+            if not _explained(d.blobs.boxes_xyxy[j], boxes_t, cover):
                 fp += 1
+            if not (iou_any[j] > 0.05).any():
+                fp_old += 1
         if max_frames and n_frames >= max_frames:
             break
     wall = time.perf_counter() - t0
@@ -122,25 +164,35 @@ def evaluate_capture(spec_path: Path, iou_thr: float = 0.3, max_frames: int | No
         "tp": tp,
         "fn": fn,
         "fp": fp,
+        "fp_iou005": fp_old,
         "fps": n_frames / wall,
     }
 
 
-def throughput(spec_path: Path, max_frames: int) -> tuple[float, float]:
-    """Frames per second of decode only and of decode + stabilise + detect, same file, same run."""
+def _decode_fps(video: Path, fps: float | None, max_frames: int, planes: bool) -> float:
     from truebox.generator.extract.frames import FrameSource
+
+    t0 = time.perf_counter()
+    n = 0
+    for _ in FrameSource(video, fps=fps, planes=planes):
+        n += 1
+        if n >= max_frames:
+            break
+    return n / (time.perf_counter() - t0)
+
+
+def throughput(spec_path: Path, max_frames: int) -> tuple[float, float, float]:
+    """Frames per second of decode only, of decode to BGR and of decode + stabilise + detect, same file, same run.
+
+    Decode only is the decoder's own planes with no colour conversion (what the
+    front half reads), the strictest baseline; decoding to BGR is printed beside it.
+    """
     from truebox.generator.extract.front import iter_detections
     from truebox.generator.spec import load_spec
 
     spec = load_spec(spec_path)
-    src = FrameSource(spec.drone.video, fps=spec.fps)
-    t0 = time.perf_counter()
-    n_dec = 0
-    for f in src:
-        n_dec += 1
-        if n_dec >= max_frames:
-            break
-    dec = n_dec / (time.perf_counter() - t0)
+    dec = _decode_fps(spec.drone.video, spec.fps, max_frames, planes=True)
+    dec_bgr = _decode_fps(spec.drone.video, spec.fps, max_frames, planes=False)
     stream = iter_detections(spec, progress=False)
     first = next(stream)  # set-up (plate features, first full registration) is not throughput
     del first
@@ -152,7 +204,7 @@ def throughput(spec_path: Path, max_frames: int) -> tuple[float, float]:
             break
     stream.close()
     full = n / (time.perf_counter() - t0)
-    return dec, full
+    return dec, dec_bgr, full
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -193,22 +245,25 @@ def main(argv: list[str] | None = None) -> int:
                 spec = render_capture(f"replay:{clip}", out, seed=args.seed, seconds=args.replay_seconds, roadside=False, gps=False)
             runs.append((f"replay:{clip}", spec))
 
-    print(f"{'capture':34s} {'frames':>6s} {'unreg':>5s} {'reg_rms_px':>10s} {'reg_worst':>9s} {'recall':>8s} {'precision':>9s} {'tp':>6s} {'fn':>5s} {'fp':>5s} {'fps':>6s}")
+    print(f"{'capture':34s} {'frames':>6s} {'unreg':>5s} {'reg_rms_px':>10s} {'reg_worst':>9s} {'recall':>8s} {'precision':>9s} {'tp':>6s} {'fn':>5s} {'fp':>5s} {'fp_iou':>6s} {'fps':>6s}")
     all_tp = all_fn = all_fp = 0
     for name, spec in runs:
         r = evaluate_capture(Path(spec))
         all_tp, all_fn, all_fp = all_tp + r["tp"], all_fn + r["fn"], all_fp + r["fp"]
         print(
             f"{name:34s} {r['frames']:6d} {r['unregistered']:5d} {r['reg_rms_px']:10.4f} {r['reg_worst_px']:9.4f} "
-            f"{r['recall']:8.4f} {r['precision']:9.4f} {r['tp']:6d} {r['fn']:5d} {r['fp']:5d} {r['fps']:6.1f}",
+            f"{r['recall']:8.4f} {r['precision']:9.4f} {r['tp']:6d} {r['fn']:5d} {r['fp']:5d} {r['fp_iou005']:6d} {r['fps']:6.1f}",
             flush=True,
         )
     print(f"{'ALL':34s} {'':6s} {'':5s} {'':10s} {'':9s} {all_tp / max(1, all_tp + all_fn):8.4f} {all_tp / max(1, all_tp + all_fp):9.4f}")
     print("targets: reg_rms_px <= 0.1, recall >= 0.995, precision >= 0.995")
     if runs:
         name, spec = runs[0]
-        dec, full = throughput(Path(spec), args.speed_frames)
-        print(f"throughput on {name} ({size[0]}x{size[1]} H.264): decode only {dec:.1f} fps, decode+stabilise+detect {full:.1f} fps, ratio {full / dec:.3f} (target >= 0.9)")
+        dec, dec_bgr, full = throughput(Path(spec), args.speed_frames)
+        print(
+            f"throughput on {name} ({size[0]}x{size[1]} H.264): decode only {dec:.1f} fps (to BGR {dec_bgr:.1f} fps), "
+            f"decode+stabilise+detect {full:.1f} fps, ratio {full / dec:.3f} (target >= 0.9; {full / dec_bgr:.3f} of the BGR decode)"
+        )
     return 0
 
 

@@ -316,18 +316,32 @@ class MotionDetector:
         low = cv2.compare(diff, lo, cv2.CMP_GT) // 255
         low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self._close)
         self._cores = np.zeros(diff.shape, bool)
-        n, lab, stats, _ = cv2.connectedComponentsWithStats(low, connectivity=8)
+        n, lab = cv2.connectedComponents(low, connectivity=8)
         if n <= 1:
             return []
+        seed = cv2.compare(diff, hi, cv2.CMP_GT)
         seeded = np.zeros(n, bool)
-        seeded[np.unique(lab[cv2.compare(diff, hi, cv2.CMP_GT).view(bool)])] = True
+        seeded[np.unique(lab[seed.view(bool)])] = True
         seeded[0] = False
-        ids = np.flatnonzero(seeded)
-        if ids.size == 0:
+        if not seeded.any():
             return []
+        # Tile boxes from the components on a 4x coarser grid (a coarse pixel is set
+        # when any of its pixels is): each full-resolution component lies inside one
+        # coarse component, and the coarse labelling with its boxes costs little.
         H, W = diff.shape
+        r = 4
+        cs = (max(1, W // r), max(1, H // r))
+        low_c = cv2.resize(cv2.dilate(low, np.ones((r, r), np.uint8), anchor=(0, 0)), cs, interpolation=cv2.INTER_NEAREST)
+        seed_c = cv2.resize(cv2.dilate(seed, np.ones((r, r), np.uint8), anchor=(0, 0)), cs, interpolation=cv2.INTER_NEAREST)
+        nc, lab_c, stats_c, _ = cv2.connectedComponentsWithStats(low_c, connectivity=8)
+        hit = np.zeros(nc, bool)
+        hit[np.unique(lab_c[seed_c > 0])] = True
+        hit[0] = False
         pad = self._tile_pad
-        boxes = [(max(0, x - pad), max(0, y - pad), min(W, x + w + pad), min(H, y + h + pad)) for x, y, w, h in stats[ids, :4].tolist()]
+        boxes = [
+            (max(0, x * r - pad), max(0, y * r - pad), min(W, (x + w) * r + r + pad), min(H, (y + h) * r + r + pad))
+            for x, y, w, h in stats_c[np.flatnonzero(hit), :4].tolist()
+        ]
         tiles = []
         for x0, y0, x1, y1 in _merge_boxes(boxes):
             fg = seeded[lab[y0:y1, x0:x1]].astype(np.uint8)

@@ -30,6 +30,7 @@ __all__ = ["FrameSource", "PlanarFrame", "VideoError", "CorruptVideoError", "are
 
 ON_CORRUPT = ("raise", "stop")
 _LIMITED_TO_FULL = np.clip(np.round((np.arange(256) - 16) * 255.0 / 219.0), 0, 255).astype(np.uint8)
+_CHROMA_TO_FULL = np.clip(np.round((np.arange(256) - 128) * 255.0 / 224.0 + 128), 0, 255).astype(np.uint8)
 
 
 _PLANAR_FORMATS = ("yuv420p", "yuvj420p")
@@ -79,62 +80,42 @@ class PlanarFrame(Frame):
         """``(H, W, 3)`` uint8 BGR at full resolution (the decoder's own conversion when it is still at hand)."""
         if self.source is not None:
             return self.source.to_ndarray(format="bgr24")
-        return _planes_to_bgr(self.image, self.chroma[0], self.chroma[1], self.full_range)
+        h, w = self.image.shape
+        u, v = (_fit(cv2.resize(c, (c.shape[1] * 2, c.shape[0] * 2), interpolation=cv2.INTER_LINEAR), h, w) for c in self.chroma)
+        return _ycc_to_bgr(self.image, u, v, self.full_range)
 
     def reduced_bgr(self, k: int) -> np.ndarray:
         """``(H // k, W // k, 3)`` uint8 BGR, area-averaged over ``k x k`` blocks.
 
-        The planes are reduced first (luma by ``k``, chroma by ``k`` too, to the
-        4:2:0 size of the reduced frame) and then converted, which equals
-        converting and then reducing up to rounding (the conversion is affine; the
-        chroma keeps half the reduced resolution, as in the stream) at a fraction of
-        the cost. ``k`` must be 1 or even.
+        The planes are reduced first (luma by ``k``, the half-size chroma by
+        ``k / 2``, so both land on the reduced grid) and then converted, which equals
+        converting and then reducing up to rounding (the conversion is affine) at a
+        fraction of the cost. ``k`` must be 1 or even.
         """
         if k == 1:
             return self.to_bgr()
         if k < 1 or k % 2:
             raise ValueError(f"frame {self.index}: reduced_bgr needs k = 1 or an even k, got {k}")
-        h, w = self.image.shape
-        hs, ws = h // k // 2 * 2, w // k // 2 * 2  # 4:2:0 wants even sizes
-        y = area_reduce(self.image[: hs * k, : ws * k], k)
-        u, v = (area_reduce(c[: hs * k // 2, : ws * k // 2], k) for c in self.chroma)
-        bgr = _planes_to_bgr(y, u, v, self.full_range)
-        if bgr.shape[:2] != (h // k, w // k):  # an odd reduced size: repeat the last row / column
-            bgr = cv2.copyMakeBorder(bgr, 0, h // k - hs, 0, w // k - ws, cv2.BORDER_REPLICATE)
-        return bgr
+        y = area_reduce(self.image, k)
+        hs, ws = y.shape
+        m = k // 2
+        u, v = (_fit(area_reduce(c[: hs * m, : ws * m], m), hs, ws) for c in self.chroma)
+        return _ycc_to_bgr(y, u, v, self.full_range)
 
 
-def _planes_to_bgr(y: np.ndarray, u: np.ndarray, v: np.ndarray, full_range: bool) -> np.ndarray:
-    """BT.601 4:2:0 Y'CbCr -> ``(h, w, 3)`` uint8 BGR; ``y`` is ``(h, w)``, ``u`` and ``v`` ``(h/2, w/2)``, h and w even."""
-    h, w = y.shape
+def _fit(plane: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Crop or edge-extend a plane to ``(h, w)`` (a chroma plane of an odd-sized frame is a pixel short)."""
+    plane = plane[:h, :w]
+    if plane.shape != (h, w):
+        plane = cv2.copyMakeBorder(plane, 0, h - plane.shape[0], 0, w - plane.shape[1], cv2.BORDER_REPLICATE)
+    return plane
+
+
+def _ycc_to_bgr(y: np.ndarray, u: np.ndarray, v: np.ndarray, full_range: bool) -> np.ndarray:
+    """BT.601 Y'CbCr planes of one size -> ``(h, w, 3)`` uint8 BGR (studio range unless ``full_range``)."""
     if not full_range:
-        buf = np.empty((h * 3 // 2, w), np.uint8)
-        flat = buf.reshape(-1)
-        n, q = h * w, h * w // 4
-        buf[:h] = y
-        flat[n : n + q] = u.reshape(-1) if u.flags.c_contiguous else np.ascontiguousarray(u).reshape(-1)
-        flat[n + q :] = v.reshape(-1) if v.flags.c_contiguous else np.ascontiguousarray(v).reshape(-1)
-        return cv2.cvtColor(buf, cv2.COLOR_YUV2BGR_I420)  # OpenCV's I420 conversion is BT.601 studio range
-    u = cv2.resize(u, (w, h), interpolation=cv2.INTER_NEAREST)
-    v = cv2.resize(v, (w, h), interpolation=cv2.INTER_NEAREST)
-    ycc = cv2.merge([y, u, v]).astype(np.float32)
-    return np.clip(cv2.transform(ycc, _YUV_TO_BGR_FULL) + 0.5, 0, 255).astype(np.uint8)
-
-
-def _yuv_matrix(full_range: bool) -> np.ndarray:
-    """``(3, 4)`` affine map ``[Y, U, V, 1] -> [B, G, R]`` of BT.601 (the default of untagged SD/HD streams)."""
-    ys, cs, y0 = (1.0, 1.0, 0.0) if full_range else (255.0 / 219.0, 255.0 / 224.0, 16.0)  # studio range kept for tests
-    kr, kb = 0.299, 0.114
-    kg = 1.0 - kr - kb
-    b = [ys, 2 * (1 - kb) * cs, 0.0]
-    g = [ys, -2 * (1 - kb) * kb / kg * cs, -2 * (1 - kr) * kr / kg * cs]
-    r = [ys, 0.0, 2 * (1 - kr) * cs]
-    lin = np.array([b, g, r])
-    off = -lin @ np.array([y0, 128.0, 128.0])
-    return np.hstack([lin, off[:, None]]).astype(np.float32)
-
-
-_YUV_TO_BGR_FULL = _yuv_matrix(True)
+        y, u, v = cv2.LUT(y, _LIMITED_TO_FULL), cv2.LUT(u, _CHROMA_TO_FULL), cv2.LUT(v, _CHROMA_TO_FULL)
+    return cv2.cvtColor(cv2.merge([y, v, u]), cv2.COLOR_YCrCb2BGR)  # OpenCV's YCrCb is full-range BT.601
 
 
 class VideoError(ValueError):

@@ -147,3 +147,68 @@ def test_edge_roi_and_bad_inputs():
         _detector(plate).detect(frame[:100], 7, 0.0)
     with pytest.raises(ValueError, match="frame 7: valid_mask"):
         _detector(plate).detect(frame, 7, 0.0, valid_mask=valid[:10])
+
+
+def _grass(seed=0) -> np.ndarray:
+    """Ground with fine texture (grass, gravel): what a cast shadow keeps and a vehicle body hides."""
+    rng = np.random.default_rng(seed)
+    fine = cv2.resize(rng.normal(0, 1, (H // 2, W // 2, 1)).astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR)
+    return np.clip(np.array([70, 110, 90], np.float32) + 30 * fine[..., None] + rng.normal(0, 2, (H, W, 3)), 0, 255).astype(np.uint8)
+
+
+def _shadow(img, centre, length_m, width_m, angle_deg, gain=0.55):
+    m = np.zeros(img.shape[:2], np.uint8)
+    cv2.fillConvexPoly(m, np.round(cv2.boxPoints((centre, (length_m * PPM, width_m * PPM), angle_deg))).astype(np.int32), 1)
+    out = img.astype(np.float32)
+    out[m > 0] *= gain
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def test_gain_ramp_at_the_edge_of_coverage_is_not_a_vehicle():
+    plate = _road()
+    rng = np.random.default_rng(7)
+    edge = W - 30  # the frame covers the plate up to here
+    valid = np.ones((H, W), bool)
+    valid[:, edge:] = False
+    xx = np.arange(W, dtype=np.float32)[None, :]
+    yy = np.arange(H, dtype=np.float32)[:, None]
+    # a smooth brightening rising steeply into part of the coverage edge, faster than
+    # the illumination estimate follows (vignetting, glare)
+    ramp = 1.0 + 0.7 * np.clip((xx - (edge - 60)) / 60.0, 0, 1) ** 2 * np.exp(-0.5 * ((yy - 160.0) / 40.0) ** 2)
+    frame = np.clip(plate.astype(np.float32) * ramp[..., None], 0, 255).astype(np.uint8)
+    _car(frame, (300, 300), 4.5, 1.8, 30, (200, 60, 60))
+    frame = _noisy(frame, rng)
+    frame[:, edge:] = 0
+    assert len(_detector(plate, ground_ncc=None).detect(frame, 0, 0.0, valid)) == 2  # without the test: a false blob
+    blobs = _detector(plate).detect(frame, 0, 0.0, valid)
+    assert len(blobs) == 1
+    assert np.hypot(*(blobs.centroid_px[0] - (300, 300))) < 4
+
+
+def test_cast_shadow_is_not_a_vehicle_and_a_car_keeps_its_pixels():
+    plate = _grass()
+    rng = np.random.default_rng(8)
+    frame = _shadow(plate, (200, 150), 4.5, 1.8, 0)  # the shadow of a vehicle outside the view
+    frame = _shadow(frame, (560, 330), 4.5, 1.8, 20)
+    _car(frame, (560, 310), 4.5, 1.8, 20, (200, 200, 205))  # a car with its shadow beside it
+    assert len(_detector(plate, ground_ncc=None).detect(_noisy(frame, rng), 0, 0.0)) == 2
+    blobs = _detector(plate).detect(_noisy(frame, rng), 0, 0.0)
+    assert len(blobs) == 1
+    car = np.zeros((H, W), np.uint8)
+    cv2.fillConvexPoly(car, np.round(cv2.boxPoints(((560, 310), (45, 18), 20))).astype(np.int32), 1)
+    u0, v0, u1, v1 = blobs.boxes_xyxy[0].astype(int)
+    mask = np.zeros((H, W), bool)
+    mask[v0:v1, u0:u1] = blobs.masks[0]
+    assert mask[car > 0].mean() > 0.97  # the fitter gets the whole body
+
+
+def test_car_standing_on_a_crossing_is_not_taken_for_a_ghost():
+    plate = _road()
+    for x in range(200, 420, 20):  # zebra stripes that cross the car's outline
+        cv2.rectangle(plate, (x, 250), (x + 9, 330), (230, 230, 230), -1)
+    det = _detector(plate)
+    rng = np.random.default_rng(9)
+    frame = plate.copy()
+    _car(frame, (300, 290), 4.5, 1.8, 0, (110, 110, 115))  # road-grey car: its own outline is faint
+    for k in range(8):
+        assert len(det.detect(_noisy(frame, rng), k, k / 10)) == 1, k

@@ -5,10 +5,11 @@ from __future__ import annotations
 from fractions import Fraction
 
 import av
+import cv2
 import numpy as np
 import pytest
 
-from truebox.generator.extract.frames import CorruptVideoError, FrameSource, VideoError
+from truebox.generator.extract.frames import CorruptVideoError, FrameSource, PlanarFrame, VideoError, area_reduce
 
 FPS = 10
 N = 30
@@ -99,3 +100,51 @@ def test_bad_arguments(video):
         FrameSource(video, on_corrupt="ignore")
     with pytest.raises(ValueError, match="end_s"):
         FrameSource(video, start_s=2.0, end_s=1.0)
+
+
+def _write_smooth_video(path, n=4, size=(160, 96)):
+    """Frames of smooth colour (what footage of a scene looks like to 4:2:0 chroma)."""
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=FPS)
+        s.width, s.height = size
+        s.pix_fmt = "yuv420p"
+        s.options = {"preset": "ultrafast", "crf": "8"}
+        rng = np.random.default_rng(1)
+        for i in range(n):
+            base = rng.uniform(30, 220, (size[1] // 16, size[0] // 16, 3)).astype(np.float32)
+            img = cv2.resize(base, size, interpolation=cv2.INTER_CUBIC)
+            img = np.clip(img + rng.normal(0, 4, img.shape), 0, 255).astype(np.uint8)
+            for p in s.encode(av.VideoFrame.from_ndarray(img, format="bgr24")):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    return path
+
+
+def test_planar_frames_convert_like_the_decoder(tmp_path):
+    video = _write_smooth_video(tmp_path / "smooth.mp4")
+    planar = list(FrameSource(video, planes=True))
+    bgr = list(FrameSource(video))
+    assert [f.index for f in planar] == [f.index for f in bgr]
+    p, b = planar[1], bgr[1].image
+    assert isinstance(p, PlanarFrame) and p.image.shape == (96, 160) and p.chroma[0].shape == (48, 80)
+    assert np.array_equal(p.to_bgr(), b)  # the decoder's own conversion while the frame is held
+    own = PlanarFrame(p.index, p.time_s, p.image, p.chroma, p.full_range)  # planes only: BT.601 by OpenCV
+    assert np.abs(own.to_bgr().astype(int) - b).mean() < 3.0  # chroma upsampled by OpenCV, not swscale
+    for k in (2, 4):
+        small = p.reduced_bgr(k)
+        assert small.shape == (96 // k, 160 // k, 3)
+        assert np.abs(small.astype(int) - area_reduce(b, k)).mean() < 2.0
+    assert np.abs(p.gray().astype(int) - cv2.cvtColor(b, cv2.COLOR_BGR2GRAY)).mean() < 2.0
+    with pytest.raises(ValueError, match="even k"):
+        p.reduced_bgr(3)
+
+
+def test_area_reduce_is_the_block_mean():
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (37, 50, 3)).astype(np.float32)
+    for k in (2, 3, 4, 6):
+        want = img[: 37 // k * k, : 50 // k * k].reshape(37 // k, k, 50 // k, k, 3).mean(axis=(1, 3))
+        assert np.allclose(area_reduce(img, k), want, atol=1e-3), k
+    with pytest.raises(ValueError, match="factor"):
+        area_reduce(img, 0)
