@@ -104,15 +104,21 @@ def _pack_columns(targets: Sequence[dict]) -> tuple | None:
         if kind != "tensor":
             metas = [_meta(kind, v) for v in values]
             values = [v.as_subclass(torch.Tensor) for v in values]  # attribute access on a tv_tensor is slow
-        if len({(v.dtype, v.device, v.requires_grad) for v in values}) != 1 or values[0].requires_grad:
-            return None
-        shapes = [v.shape for v in values]
-        if len({(len(sh), sh[1:]) for sh in shapes}) != 1:
+        joined = None
+        if len({v.dtype for v in values}) == 1:  # (torch.cat would promote mixed dtypes)
+            try:
+                if values[0].dim() == 0:
+                    joined, lengths = torch.stack(values), None
+                else:
+                    joined, lengths = torch.cat(values), [len(v) for v in values]
+            except RuntimeError:  # shapes that do not join, or tensors on different devices
+                joined = None
+        if joined is not None and joined.device.type == "cpu" and not joined.requires_grad:
+            columns.append((kind, joined.numpy(), lengths, metas))
+        elif all(v.device.type == "cpu" and not v.requires_grad for v in values):
             columns.append((kind, [v.numpy() for v in values], "list", metas))
-        elif not shapes[0]:
-            columns.append((kind, torch.stack(values).numpy(), None, metas))
         else:
-            columns.append((kind, torch.cat(values).numpy(), [sh[0] for sh in shapes], metas))
+            return None
     return len(targets), keys, columns
 
 
