@@ -11,9 +11,15 @@ and shuffles with a seeded buffer; :meth:`FrameStream.set_epoch` changes the
 order deterministically (it reaches persistent workers too).
 
 Both yield ``(image, target)``: ``image`` is a ``(3, H, W)`` uint8 ``tv_tensors.Image``
-(``decode=True``), the JPEG as a ``(bytes,)`` uint8 tensor (``decode=False``) or
-None (``images=False``: the image column is never read); ``target`` is described in
-:mod:`truebox.loaders.frames`.
+(``decode=True``; ``(3, ceil(H / s), ceil(W / s))`` with ``downscale=s``), the JPEG as a
+``(bytes,)`` uint8 tensor (``decode=False``) or None (``images=False``: the image column is
+never read); ``target`` is described in :mod:`truebox.loaders.frames`.
+
+Per sample, the cost is the JPEG decode and little else: a row group is read and
+converted once (its target tensors built per field for all its rows at once), the
+encoded bytes go to ``decode_jpeg`` straight from the Arrow buffer, ``collate_frames``
+stacks the batch into shared memory with one plain copy and sends all its targets as one
+array per key. Keep ``pin_memory`` off when training on the CPU.
 """
 
 from __future__ import annotations
