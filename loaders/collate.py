@@ -110,7 +110,7 @@ def _pack_columns(targets: Sequence[dict]) -> tuple | None:
                 if values[0].dim() == 0:
                     joined, lengths = torch.stack(values), None
                 else:
-                    joined, lengths = torch.cat(values), [len(v) for v in values]
+                    joined, lengths = torch.cat(values), [v.shape[0] for v in values]  # (len() of a tensor is slow)
             except RuntimeError:  # shapes that do not join, or tensors on different devices
                 joined = None
         if joined is not None and joined.device.type == "cpu" and not joined.requires_grad:

@@ -333,16 +333,23 @@ def profile(root: Path, split: str, batch: int) -> dict:
     ms["row group -> numpy block (per frame)"] = _ms_per(lambda g: FrameBlock.from_table(tables[g], "x", None, ds.image_dir), range(G)) * G / n
     blocks = [FrameBlock.from_table(tables[g], "x", None, ds.image_dir) for g in range(G)]
     rows = [(b, r) for b in blocks for r in range(b.num_rows)]
-    ms["target building"] = _ms_per(lambda br: br[0].target(br[1]), rows, 3)
+    # once: a row asked for again takes the slower path that rebuilds it from the block arrays
+    ms["target building"] = _ms_per(lambda br: br[0].target(br[1]), rows)
     ms["decode (decode_jpeg)"] = _ms_per(lambda br: br[0].image(br[1]), rows, 2)
     samples = [(b.image(r), b.target(r)) for b, r in rows]
     chunks = [samples[i : i + batch] for i in range(0, n - batch + 1, batch)]
     ms["collate_frames (stack + TargetList)"] = _ms_per(collate_frames, chunks, 2) / batch
     # in a worker, collate_frames stacks the images straight into shared memory
     ms["IPC worker side"], ms["IPC main side"] = _ipc_ms([_shared(collate_frames(c)) for c in chunks], batch)
-    enc = [b.encoded(r) for b, r in rows]
+    enc = [b.encoded(r).clone() for b, r in rows]
     t_list = _ms_per(lambda k: decode_jpeg(enc[k : k + batch]), range(0, n - batch + 1, batch), 2) / batch
     ours = ms
+
+    bare_ds = BareDecode(enc)
+    bm = {"decode (decode_jpeg)": _ms_per(bare_ds.__getitem__, range(n), 2)}
+    bare_chunks = [[bare_ds[i] for i in range(k, k + batch)] for k in range(0, n - batch + 1, batch)]
+    bm["collate_frames (stack)"] = _ms_per(collate_frames, bare_chunks, 2) / batch
+    bm["IPC worker side"], bm["IPC main side"] = _ipc_ms([_shared(collate_frames(c)) for c in bare_chunks], batch)
 
     coco = CocoDetection(root / C.images_dir(split), root / C.annotations_path(split))
     wrapped = wrap_dataset_for_transforms_v2(coco)
@@ -362,6 +369,7 @@ def profile(root: Path, split: str, batch: int) -> dict:
 
     print(f"\n== where the time goes, ms per frame, one process, one thread ({n} frames, batch {batch})")
     for title, table, decode_keys in (
+        ("bare_decode (bytes in memory)", bm, ("decode (decode_jpeg)",)),
         ("truebox FrameDataset", ours, ("decode (decode_jpeg)",)),
         ("CocoDetection_v2", cm, ("open + decode (PIL, convert RGB)", "PILToTensor")),
     ):
@@ -372,7 +380,8 @@ def profile(root: Path, split: str, batch: int) -> dict:
         share = sum(table[k] for k in decode_keys) / total
         print(f"   {'total':42s} {total:7.3f}   decode share {100 * share:.1f} %")
     print(f"   (decode_jpeg on a list of {batch}: {t_list:.3f} ms/frame vs {ours['decode (decode_jpeg)']:.3f} one at a time: no gain on CPU)")
-    return {"ours_ms": ours, "coco_ms": cm, "decode_jpeg_list_ms": t_list}
+    print(f"   ours - bare: {sum(ours.values()) - sum(bm.values()):.3f} ms/frame; coco / ours: {sum(cm.values()) / sum(ours.values()):.2f}")
+    return {"bare_ms": bm, "ours_ms": ours, "coco_ms": cm, "decode_jpeg_list_ms": t_list}
 
 
 def main() -> int:
@@ -417,6 +426,11 @@ def main() -> int:
     print(
         f"{n} frames {width}x{height}, {mb:.1f} MB of JPEG, {W} DataLoader workers, batch {B}, "
         f"{args.repeats} interleaved passes, torch {torch.__version__}, torchvision {torchvision.__version__}"
+    )
+    print(
+        f"every method: the same {n} JPEGs (in the Parquet shards, and as the COCO export's files), "
+        f"DataLoader(batch_size={B}, num_workers={W}, pin_memory=False, persistent_workers=False), "
+        "1 torch thread per process, a pass = one epoch including worker start-up"
     )
     figures: dict = {"frames": n, "workers": W, "batch": B, "size": [width, height]}
     if args.profile:
