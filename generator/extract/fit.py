@@ -937,7 +937,11 @@ def body_from_coverage(
         # a standing vehicle: its moments feel every irregularity of the masks; its image is
         # mirror-symmetric about the long axis, so the axis is where the mirror fits best
         body_mask = (m >= 0.5) & (~np.asarray(shadow, bool) if shadow is not None else True)
-        turn = _symmetry_turn(np.asarray(image, np.float32), body_mask, (mc, mr), angle)
+        # searched about the moments' axis and about the template's own (the moments of a map cut
+        # by a shadow may lean far off): the better mirror wins
+        img32 = np.asarray(image, np.float32)
+        found = [r for r in (_symmetry_axis(img32, body_mask, (mc, mr), angle), _symmetry_axis(img32, body_mask, (mc, mr), 0.0, search_deg=10.0)) if r is not None]
+        turn = max(found, key=lambda r: r[1])[0] - angle if found else None
         if turn is not None:
             angle += turn
             ca, sa = np.cos(angle), np.sin(angle)
@@ -980,16 +984,17 @@ def body_from_coverage(
     return BodyGeometry(centre, float(angle), float(x1 - x0), float(y1 - y0), 0)
 
 
-def _symmetry_turn(
+def _symmetry_axis(
     image: np.ndarray, mask: np.ndarray, centre: tuple[float, float], angle: float,
     search_deg: float = 4.0, step_deg: float = 0.25, shift_px: float = 3.0,
-) -> float | None:
-    """Turn (radians) of the axis ``angle`` through ``centre`` about which ``image`` mirrors best inside ``mask``.
+) -> tuple[float, float] | None:
+    """Axis angle (radians, within ``search_deg`` of ``angle``, through ``centre``) about which ``image`` mirrors best inside ``mask``.
 
     The chip is resampled in the axis frame for each trial turn; the mirror line may
     also slide across by up to ``shift_px``. The best turn is refined by a parabola
-    through its neighbours. None when no trial correlates (NCC < 0.5) or the best
-    turn lies at the end of the search (no clear optimum inside it).
+    through its neighbours. Returns ``(angle, ncc)``, or None when no trial
+    correlates (NCC < 0.5) or the best turn lies at the end of the search (no clear
+    optimum inside it).
     """
     h, w = image.shape
     half = 0.5 * np.hypot(h, w)
@@ -1023,7 +1028,7 @@ def _symmetry_turn(
     p, q, r = scores[k - 1], scores[k], scores[k + 1]
     den = p - 2 * q + r
     off = 0.5 * (p - r) / den if den < 0 else 0.0
-    return float(turns[k] + off * (turns[1] - turns[0]))
+    return float(angle + turns[k] + off * (turns[1] - turns[0])), float(q)
 
 
 def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.ndarray, start: float, search: float) -> float | None:

@@ -180,8 +180,8 @@ def test_ground_gain_makes_a_shadow_under_a_cloud_look_like_one_in_the_sun():
 
 
 @pytest.mark.parametrize("tilt_deg", [-2.5, 1.2])
-def test_symmetry_turn_finds_the_axis_of_a_mirror_symmetric_vehicle(tilt_deg):
-    from truebox.generator.extract.fit import _symmetry_turn
+def test_symmetry_axis_finds_the_axis_of_a_mirror_symmetric_vehicle(tilt_deg):
+    from truebox.generator.extract.fit import _symmetry_axis
 
     h, w = 60, 120
     centre = np.array([59.5, 29.5])
@@ -193,9 +193,9 @@ def test_symmetry_turn_finds_the_axis_of_a_mirror_symmetric_vehicle(tilt_deg):
         img = img * (1 - m) + val * m
     img = cv2.GaussianBlur(img, (0, 0), 0.8)
     mask = rect_mask(h, w, centre, a, 80, 30) > 0.5
-    turn = _symmetry_turn(img, mask, tuple(centre), 0.0)
-    assert turn is not None
-    assert np.rad2deg(turn) == pytest.approx(tilt_deg, abs=0.1)
+    found = _symmetry_axis(img, mask, tuple(centre), 0.0)
+    assert found is not None and found[1] > 0.9
+    assert np.rad2deg(found[0]) == pytest.approx(tilt_deg, abs=0.1)
 
 
 def test_cast_shadow_is_cut_only_on_the_sides_facing_away_from_the_sun():
