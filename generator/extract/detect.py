@@ -28,7 +28,7 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
-from truebox.generator.extract.background import BackgroundModel, local_gain, neutral_fill
+from truebox.generator.extract.background import BackgroundModel, local_gain, neutral_fill, window_median
 from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
 from truebox.generator.spec import VehicleClass
@@ -296,9 +296,7 @@ class MotionDetector:
         small = cv2.resize(diff.astype(np.float32), gsize, interpolation=cv2.INTER_AREA)
         code = np.clip(small * 8.0, 0, 255).astype(np.uint8)
         neutral_fill(code, cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool))
-        k = max(3, self._gain_window | 1)
-        k = min(k, 255, (min(gsize) // 2) * 2 - 1)
-        med = cv2.medianBlur(code, k) if k >= 3 else code
+        med = window_median(code, self._gain_window)
         sigma = cv2.resize(med.astype(np.float32) / 8.0 * 1.4826, self.work_size, interpolation=cv2.INTER_LINEAR)
         return sigma
 
