@@ -63,11 +63,12 @@ _SPECIAL = (F.OBJ_CLASS, F.OBJ_TRACK_ID, F.OBJ_BBOX_XYXY, F.OBJ_QUAD_PX, F.OBJ_C
 
 BOXES = "boxes"
 QUADS = "quads"
-DOWNSCALES = (1, 2, 4, 8)  # libjpeg's scaled IDCT sizes
 QUAD_POINTS = "quad_points"
 CUBOIDS = "cuboids"
 LABELS = "labels"
 TRACK_IDS = "track_ids"
+
+DOWNSCALES = (1, 2, 4, 8)  # the scales of libjpeg's scaled IDCT
 
 
 @dataclass(frozen=True)
@@ -317,8 +318,8 @@ class FrameBlock:
 
         ``downscale`` s: pixel labels, canvases and ``camera_K`` for the frame decoded at 1/s.
         The first time a row is asked for, its tensors are views of block-wide copies made
-        once for all rows (one copy per field per row group, not per sample); a row asked
-        for again gets copies, so no two targets ever share memory.
+        once for all rows (one copy per field per row group, not per sample; rows do not
+        overlap); a row asked for again is built anew, so no two targets hold the same elements.
         """
         built = self._row_tensors.get(downscale)
         if built is None:
@@ -423,7 +424,8 @@ def decode_jpeg_scaled(data: torch.Tensor, downscale: int, mode: str = "RGB") ->
     Args:
         data: ``(bytes,)`` uint8, the encoded JPEG.
         downscale: 1, 2, 4 or 8.
-        mode: ``'RGB'``, ``'GRAY'`` (luma only, the chroma is never decoded) or ``'UNCHANGED'``.
+        mode: ``'RGB'``, ``'GRAY'`` (luma only, the chroma is never decoded) or ``'UNCHANGED'``
+            (a gray JPEG stays 1 channel, any other becomes RGB).
 
     Returns:
         ``(C, ceil(H / s), ceil(W / s))`` uint8, a view of ``(H', W', C)`` memory

@@ -26,7 +26,7 @@ Labels only: ``FrameDataset(images=False)`` against CocoDetection's annotation p
 (``_load_image`` opens the file for its size only, no pixels decoded; the v2 wrapper builds
 ``boxes``/``labels``).
 
-``--profile`` first prints where the time goes per frame (in one process, one thread):
+``--profile`` first prints where the time goes per frame (CPU time in one process, one thread):
 Parquet read, row-group conversion, target building, decode, collate and the IPC of a
 batch between a worker and the main process (worker side: pickling, moving storages to
 shared memory; main side: unpickling, mapping, freeing), for ours and CocoDetection,
@@ -257,54 +257,60 @@ def run_table(title: str, methods: dict, baselines: dict[str, str], n: int, repe
 
 
 def _ms_per(fn, items, reps: int = 1) -> float:
+    """CPU ms of this process per item (best of ``reps``): far steadier than wall time on a shared machine."""
     best = float("inf")
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for x in items:
             fn(x)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best / len(items) * 1e3
 
 
-def _ipc_ms(batches: list, frames_per_batch: int) -> tuple[float, float]:
-    """(worker-side, main-side) ms/frame of sending batches through a multiprocessing queue, as DataLoader does.
+def _ipc_ms(make_batch, count: int, frames_per_batch: int) -> tuple[float, float]:
+    """(worker-side, main-side) CPU ms/frame of sending batches through a multiprocessing queue, as DataLoader does.
 
-    A forked child puts each batch on a ``SimpleQueue`` when asked (its put pickles: storages
-    not yet in shared memory are moved there); the parent times the round trip, unpickles and
-    frees the batch; the child's put time is subtracted to get the main side. A batch whose
-    images ``collate_frames`` stacked in a worker is already in shared memory: pass it shared.
+    A forked child builds batch ``k`` with ``make_batch(k)`` (untimed: a batch made before the
+    fork would pay copy-on-write faults in the child that a worker never pays), then puts it on a
+    ``SimpleQueue`` when asked (its put pickles: storages not yet in shared memory are moved
+    there), timing its put; the parent times its get (unpickling, receiving the shared-memory
+    file descriptors, mapping) and freeing the batch. CPU time, so waiting is not counted.
     """
     import multiprocessing as mp
 
     import torch.multiprocessing  # noqa: F401  (registers the tensor reductions on the ForkingPickler)
 
     ctx = mp.get_context("fork")
-    go, q, times = ctx.SimpleQueue(), ctx.SimpleQueue(), ctx.SimpleQueue()
+    ready, go, q, times = ctx.SimpleQueue(), ctx.SimpleQueue(), ctx.SimpleQueue(), ctx.SimpleQueue()
 
     def child():
         spent = []
-        for b in batches:
+        for k in range(count):
+            b = make_batch(k)
+            ready.put(k)
             go.get()
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             q.put(b)
-            spent.append(time.perf_counter() - t0)
+            spent.append(time.process_time() - t0)
+            del b
         go.get()  # stay alive until the parent has taken the last batch's file descriptors
         times.put(spent)
 
     proc = ctx.Process(target=child)
     proc.start()
     round_trip = []
-    for _ in batches:
-        t0 = time.perf_counter()
+    for _ in range(count):
+        ready.get()
+        t0 = time.process_time()
         go.put(None)
         b = q.get()
         del b
-        round_trip.append(time.perf_counter() - t0)
+        round_trip.append(time.process_time() - t0)
     go.put(None)
     spent = times.get()
     proc.join()
-    worker = sum(spent) / len(batches) / frames_per_batch * 1e3
-    main = max(sum(round_trip) - sum(spent), 0.0) / len(batches) / frames_per_batch * 1e3
+    worker = sum(spent) / count / frames_per_batch * 1e3
+    main = sum(round_trip) / count / frames_per_batch * 1e3
     return worker, main
 
 
@@ -340,7 +346,9 @@ def profile(root: Path, split: str, batch: int) -> dict:
     chunks = [samples[i : i + batch] for i in range(0, n - batch + 1, batch)]
     ms["collate_frames (stack + TargetList)"] = _ms_per(collate_frames, chunks, 2) / batch
     # in a worker, collate_frames stacks the images straight into shared memory
-    ms["IPC worker side"], ms["IPC main side"] = _ipc_ms([_shared(collate_frames(c)) for c in chunks], batch)
+    ms["IPC worker side"], ms["IPC main side"] = _ipc_ms(
+        lambda k: _shared(collate_frames([(b.image(r), b.target(r)) for b, r in rows[k * batch : (k + 1) * batch]])), len(chunks), batch
+    )
     enc = [b.encoded(r).clone() for b, r in rows]
     t_list = _ms_per(lambda k: decode_jpeg(enc[k : k + batch]), range(0, n - batch + 1, batch), 2) / batch
     ours = ms
@@ -349,7 +357,7 @@ def profile(root: Path, split: str, batch: int) -> dict:
     bm = {"decode (decode_jpeg)": _ms_per(bare_ds.__getitem__, range(n), 2)}
     bare_chunks = [[bare_ds[i] for i in range(k, k + batch)] for k in range(0, n - batch + 1, batch)]
     bm["collate_frames (stack)"] = _ms_per(collate_frames, bare_chunks, 2) / batch
-    bm["IPC worker side"], bm["IPC main side"] = _ipc_ms([_shared(collate_frames(c)) for c in bare_chunks], batch)
+    bm["IPC worker side"], bm["IPC main side"] = _ipc_ms(lambda k: _shared(collate_frames(bare_chunks[k])), len(bare_chunks), batch)
 
     coco = CocoDetection(root / C.images_dir(split), root / C.annotations_path(split))
     wrapped = wrap_dataset_for_transforms_v2(coco)
@@ -365,9 +373,12 @@ def profile(root: Path, split: str, batch: int) -> dict:
     csamples = [(to_tensor(images[i % len(images)]), wrapped._wrapper(i, (images[i % len(images)], tgts[i]))[1]) for i in ids]
     cchunks = [csamples[i : i + batch] for i in range(0, n - batch + 1, batch)]
     cm["collate (tuple(zip(*batch)))"] = _ms_per(_zip_collate, cchunks, 3) / batch
-    cm["IPC worker side"], cm["IPC main side"] = _ipc_ms([_zip_collate(c) for c in cchunks], batch)
+    def coco_batch(k):
+        return _zip_collate([(to_tensor(images[i % len(images)]), wrapped._wrapper(i, (images[i % len(images)], tgts[i]))[1]) for i in range(k * batch, (k + 1) * batch)])
 
-    print(f"\n== where the time goes, ms per frame, one process, one thread ({n} frames, batch {batch})")
+    cm["IPC worker side"], cm["IPC main side"] = _ipc_ms(coco_batch, len(cchunks), batch)
+
+    print(f"\n== where the time goes, CPU ms per frame (IPC: two processes), one process, one thread ({n} frames, batch {batch})")
     for title, table, decode_keys in (
         ("bare_decode (bytes in memory)", bm, ("decode (decode_jpeg)",)),
         ("truebox FrameDataset", ours, ("decode (decode_jpeg)",)),
@@ -459,7 +470,8 @@ def main() -> int:
     ours = figures["full"]["FrameStream_shuffle"]
     print(
         f"target: >= 0.90 x bare_decode and >= 2.00 x CocoDetection_v2; FrameStream_shuffle: "
-        f"{ours['ratios']['bare_decode']:.2f} x bare, {ours['ratios']['CocoDetection_v2']:.2f} x coco"
+        f"{ours['ratios']['bare_decode']:.2f} x bare, {ours['ratios']['CocoDetection_v2']:.2f} x coco "
+        f"(CPU time: {ours['cpu_ratios']['bare_decode']:.2f} x bare, {ours['cpu_ratios']['CocoDetection_v2']:.2f} x coco)"
     )
 
     s = args.downscale
