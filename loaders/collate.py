@@ -88,14 +88,12 @@ def _pack_columns(targets: Sequence[dict]) -> tuple | None:
     if not targets:
         return None
     keys = tuple(targets[0])
-    if any(tuple(t) != keys for t in targets[1:]):
+    types = tuple(map(type, targets[0].values()))
+    if any(tuple(t) != keys or tuple(map(type, t.values())) != types for t in targets[1:]):
         return None
     columns = []
     for k in keys:
         values = [t[k] for t in targets]
-        typ = type(values[0])
-        if any(type(v) is not typ for v in values):
-            return None
         kind = _kind(values[0])
         if kind == "object":
             columns.append((kind, values, None, None))
