@@ -446,7 +446,7 @@ class MotionDetector:
                     continue  # no vehicle-sized core of strong difference: a halo (a pedestrian's trail), not a body
                 age = self._verdict_age((x, y, x + w, y + h))
                 if age is None:
-                    if self.ground_ncc is not None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2):
+                    if self.ground_ncc is not None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2, touches):
                         continue  # the ground seen through a shadow or a gain change, no vehicle in it
                     if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):
                         full = np.zeros(fn.shape[:2], bool)
@@ -497,7 +497,14 @@ class MotionDetector:
         return None
 
     def _has_body(
-        self, frame: np.ndarray, background: np.ndarray, crop: np.ndarray, box: tuple[int, int, int, int], lo: np.ndarray, min_area_px: float
+        self,
+        frame: np.ndarray,
+        background: np.ndarray,
+        crop: np.ndarray,
+        box: tuple[int, int, int, int],
+        lo: np.ndarray,
+        min_area_px: float,
+        at_edge: bool = False,
     ) -> bool:
         """True when the blob holds a vehicle-sized part that is not the ground under other light.
 
@@ -557,6 +564,13 @@ class MotionDetector:
         # texture well above the noise, at the amplitude a dimmed copy of the ground has
         amp = np.sqrt(vf / np.maximum(vb, 1e-6))
         follows = (ncc >= self.ground_ncc) & (chroma <= self.ground_chroma) & (vb >= 4.0) & (amp >= 0.2) & (amp <= 1.5)
+        if at_edge:
+            # At the edge of the view a cast shadow arrives before its vehicle. A pixel
+            # dimmed evenly (grey ratio at shadow strength, as smooth as its
+            # neighbours') is taken for shadow there; a vehicle's visible part shows
+            # structure (glass, edges, paint) and is reported once it does.
+            rough = np.abs(lm - cv2.blur(lm, (5, 5)))
+            follows |= (lm >= np.log(0.3)) & (lm <= np.log(0.92)) & (chroma <= self.ground_chroma) & (rough <= 0.05)
         body = (inside & ~follows & ~lit).astype(np.uint8)
         body = cv2.morphologyEx(body, cv2.MORPH_OPEN, self._core)
         self._last_follow = (float(np.count_nonzero(inside & follows)) / max(1, np.count_nonzero(inside)), float(np.count_nonzero(inside & lit)) / max(1, np.count_nonzero(inside)), float(np.count_nonzero(body)) / max(1.0, min_area_px))
