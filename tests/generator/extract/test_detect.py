@@ -212,3 +212,15 @@ def test_car_standing_on_a_crossing_is_not_taken_for_a_ghost():
     _car(frame, (300, 290), 4.5, 1.8, 0, (110, 110, 115))  # road-grey car: its own outline is faint
     for k in range(8):
         assert len(det.detect(_noisy(frame, rng), k, k / 10)) == 1, k
+
+
+def test_shadow_arriving_before_its_vehicle_is_not_reported_and_an_entering_car_is():
+    plate = _road()
+    rng = np.random.default_rng(10)
+    frame = _shadow(plate, (12, 150), 3.5, 1.6, 0)  # the vehicle itself is still outside the view
+    _car(frame, (W - 12, 330), 4.5, 1.8, 0, (200, 200, 60))  # a car half in view: glass and paint show
+    frame = _noisy(frame, rng)
+    assert len(_detector(plate, ground_ncc=None).detect(frame, 0, 0.0)) == 2
+    blobs = _detector(plate).detect(frame, 0, 0.0)
+    assert len(blobs) == 1 and bool(blobs.touches_edge[0])
+    assert blobs.centroid_px[0][0] > W - 40 and abs(blobs.centroid_px[0][1] - 330) < 4
