@@ -61,7 +61,9 @@ class Detected:
     """One frame after stabilisation and detection.
 
     Attributes:
-        frame: the decoded frame.
+        frame: the decoded frame; for 4:2:0 video a :class:`PlanarFrame` (``image`` is
+            the luma as coded, colour comes from ``to_bgr()``), as no consumer of the
+            front half needs full-resolution colour of every frame.
         registration: its frame -> plate registration.
         blobs: the vehicle blobs, plate pixels (empty when not registered).
         plate_size: ``(width, height)`` of the plate grid.
