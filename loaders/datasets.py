@@ -188,16 +188,35 @@ class RowGroupShuffleSampler(Sampler[int]):
     for DDP: rank r takes a contiguous share of the epoch's order (sizes differ by
     at most one row).
 
+    DataLoader hands batch ``i`` to worker ``i % num_workers``, so with plain orders
+    every worker reads (and converts) every row group. Given the loader's
+    ``num_workers`` and ``batch_size``, the order is cut into one contiguous stream of
+    whole batches per worker and the streams are interleaved batch by batch: each
+    worker then reads only its own row groups (the same rows, a different order).
+
     Args:
         dataset: a :class:`FrameDataset`.
         seed: base seed; the order is a function of ``(seed, epoch)``.
+        num_workers, batch_size: the DataLoader's, for the per-worker streams (0 or 1 worker: one stream).
     """
 
-    def __init__(self, dataset: FrameDataset, seed: int = 0, rank: int | None = None, world_size: int | None = None):
+    def __init__(
+        self,
+        dataset: FrameDataset,
+        seed: int = 0,
+        rank: int | None = None,
+        world_size: int | None = None,
+        num_workers: int = 0,
+        batch_size: int | None = None,
+    ):
         self.index = dataset.index
         self.seed = int(seed)
         self.epoch = 0
         self.rank, self.world_size = _rank_world(rank, world_size)
+        if num_workers < 0 or (num_workers > 1 and (batch_size is None or batch_size < 1)):
+            raise ValueError(f"num_workers {num_workers}, batch_size {batch_size}: per-worker streams need num_workers >= 0 and batch_size >= 1")
+        self.num_workers = int(num_workers)
+        self.batch_size = batch_size
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -205,13 +224,30 @@ class RowGroupShuffleSampler(Sampler[int]):
     def __iter__(self) -> Iterator[int]:
         n = self.index.num_rows
         lo, hi = _share(n, self.rank, self.world_size)
-        for g, rows in _rows_in_range(self.index, self.seed, self.epoch, True, lo, hi):
-            yield from (int(self.index.rg_start[g]) + rows).tolist()
+        parts = [int(self.index.rg_start[g]) + rows for g, rows in _rows_in_range(self.index, self.seed, self.epoch, True, lo, hi)]
+        order = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        if self.num_workers > 1:
+            order = _worker_streams(order, self.num_workers, int(self.batch_size))
+        return iter(order.tolist())
 
     def __len__(self) -> int:
         lo, hi = _share(self.index.num_rows, self.rank, self.world_size)
         return hi - lo
 
+
+def _worker_streams(order: np.ndarray, workers: int, batch: int) -> np.ndarray:
+    """``order`` re-arranged so that round-robin batch ``i`` (worker ``i % workers``) comes from worker's contiguous stream.
+
+    The full batches are split into ``workers`` contiguous runs (the first runs one batch
+    longer when they do not divide evenly, so the last round still starts at worker 0) and
+    emitted one batch from each run in turn; a final partial batch stays last.
+    """
+    full = len(order) // batch
+    batches = order[: full * batch].reshape(full, batch)
+    starts = [-(-full * w // workers) for w in range(workers + 1)]
+    runs = [batches[starts[w] : starts[w + 1]] for w in range(workers)]
+    out = [runs[w][j] for j in range(len(runs[0])) for w in range(workers) if j < len(runs[w])]
+    return np.concatenate(out + [order[full * batch :]]) if out else order
 
 class FrameStream(_FrameSource, IterableDataset):
     """Iterable dataset: streams row groups, sharded over ranks and workers.

@@ -11,8 +11,9 @@ Full resolution:
 
 - ``bare_decode``: ``torchvision.io.decode_jpeg`` over the JPEG bytes held in memory,
   batched by ``collate_frames`` (the floor of any loader that hands out decoded, batched frames);
-- ``FrameDataset`` (sequential, and shuffled one row group at a time), ``FrameStream``
-  (shuffled, buffer 256) over the Parquet shards, ``collate_frames``;
+- ``FrameDataset`` (sequential; shuffled one row group at a time, and the same with one
+  stream of row groups per worker), ``FrameStream`` (shuffled, buffer 256) over the Parquet
+  shards, ``collate_frames``;
 - ``CocoDetection`` wrapped by ``wrap_dataset_for_transforms_v2`` (+ ``PILToTensor``, so it
   hands out the same uint8 CHW tensors) over the COCO export of the same frames, with the
   collate of torchvision's detection references (``tuple(zip(*batch))``) and with ``collate_frames``.
@@ -459,6 +460,9 @@ def main() -> int:
         "bare_decode": lambda: DataLoader(BareDecode(jpegs), collate_fn=collate_frames, **kw),
         "FrameDataset_sequential": lambda: DataLoader(frames_ds, collate_fn=collate_frames, **kw),
         "FrameDataset_rowgroup_shuffle": lambda: DataLoader(frames_ds, sampler=RowGroupShuffleSampler(frames_ds, seed=1), collate_fn=collate_frames, **kw),
+        "FrameDataset_rowgroup_shuffle_per_worker": lambda: DataLoader(
+            frames_ds, sampler=RowGroupShuffleSampler(frames_ds, seed=1, num_workers=W, batch_size=B), collate_fn=collate_frames, **kw
+        ),
         "FrameStream_shuffle": lambda: DataLoader(FrameStream(root, args.split, seed=1, buffer_size=256), collate_fn=collate_frames, **kw),
         "CocoDetection_v2": lambda: DataLoader(coco_full, collate_fn=_zip_collate, **kw),
         "CocoDetection_v2+collate_frames": lambda: DataLoader(coco_full, collate_fn=collate_frames, **kw),

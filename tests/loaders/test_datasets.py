@@ -129,3 +129,25 @@ def test_worker_batches_arrive_in_shared_channels_last_memory_with_their_targets
         image, target = ds[k]
         assert torch.equal(images[k], image.as_subclass(torch.Tensor))
         assert torch.equal(targets[k]["boxes"], target["boxes"]) and targets[k]["boxes"].canvas_size == (48, 64)
+
+
+@pytest.mark.parametrize("workers, batch", [(2, 4), (3, 2), (4, 3)])
+def test_sampler_worker_streams_keep_each_row_group_in_one_worker(dataset_dir, workers, batch):
+    folder, rows = dataset_dir
+    ds = FrameDataset(folder, "train", images=False)
+    plain = list(RowGroupShuffleSampler(ds, seed=2))
+    order = list(RowGroupShuffleSampler(ds, seed=2, num_workers=workers, batch_size=batch))
+    assert sorted(order) == sorted(plain) == list(range(len(rows))) and order != plain
+    groups_of = {w: set() for w in range(workers)}
+    full = len(order) // batch
+    for i in range(full):  # the DataLoader's round-robin: batch i goes to worker i % workers
+        groups_of[i % workers] |= {ds.index.locate(j)[0] for j in order[i * batch : (i + 1) * batch]}
+    # contiguous runs of the epoch order: a row group is shared by at most the two runs it straddles
+    shared = [g for g in range(ds.index.num_row_groups) if sum(g in s for s in groups_of.values()) > 1]
+    assert len(shared) <= workers - 1
+    plain_groups = {w: set() for w in range(workers)}
+    for i in range(full):
+        plain_groups[i % workers] |= {ds.index.locate(j)[0] for j in plain[i * batch : (i + 1) * batch]}
+    assert sum(map(len, groups_of.values())) < sum(map(len, plain_groups.values()))
+    with pytest.raises(ValueError, match="per-worker streams need"):
+        RowGroupShuffleSampler(ds, num_workers=2)
