@@ -233,6 +233,8 @@ class OrientedBoxFitter:
             (at least ``min_ground_corr``, and as a scaled copy of it) with the background plate
             under it, where that background varied by at least ``min_ground_std`` grey levels,
             is ground or shadow, not body (see :func:`_follows_ground`).
+        mask_refine_at: after this many confident frames, the template's alignment mask
+            drops the pixels found to be ground or cast shadow (see :meth:`_refine_mask`).
         stable_area: relative blob-area change between two frames below which a
             new track is taken as fully in view and its template is cut.
     """
@@ -268,6 +270,7 @@ class OrientedBoxFitter:
         max_width_px: float = 0.0,
         min_ground_std: float = 2.0,
         min_ground_corr: float = 0.5,
+        mask_refine_at: tuple[int, ...] = (8, 16, 24, 32),
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -297,6 +300,7 @@ class OrientedBoxFitter:
         self.max_width_px = float(max_width_px)
         self.min_ground_std = float(min_ground_std)
         self.min_ground_corr = float(min_ground_corr)
+        self.mask_refine_at = tuple(int(n) for n in mask_refine_at)
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
         self._last_area: dict[int, float] = {}
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
@@ -390,9 +394,14 @@ class OrientedBoxFitter:
             if bg is not None and self._like_background(gray, bg, tpl, c, a):
                 continue  # the vehicle has gone and the alignment sits on the plate
             if inliers < self.occluded_inliers and not self._agrees(c, a, c0, float(_angle_of(f0)), tpl):
-                # a mostly hidden vehicle may slide along what is left of it: trust only what the motion allows
-                lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
-                continue
+                # a partly hidden vehicle, or one on striped ground, may slide or turn along what pulls it:
+                # align again at the predicted heading, and trust it only where the motion allows
+                res = self._align(gray, tpl, c0, float(_angle_of(f0)), valid_mask, fix_angle=True)
+                if res is None or res[2] < self.min_score or res[3] < self.min_inliers or not self._agrees(res[0], res[1], c0, float(_angle_of(f0)), tpl):
+                    lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
+                    continue
+                c, a, score, inliers, truncated = res
+                inliers = min(inliers, self.occluded_inliers - 1e-6)  # flagged occluded, teaches nothing
             if any(_same_place(c, tpl.coarse.width_px, r) for r in out):
                 continue  # an older track already holds this vehicle: the newer one is a duplicate
             bi = label(c)
@@ -477,8 +486,11 @@ class OrientedBoxFitter:
         tpl.levels, tpl.sum = [], None
         self._retired[tid] = tpl
 
-    def _align(self, gray, tpl: _Template, center, angle, valid_mask):
-        """Inverse-compositional LK over (u, v, angle). Returns (center, angle, ncc, inlier fraction, truncated)."""
+    def _align(self, gray, tpl: _Template, center, angle, valid_mask, fix_angle: bool = False):
+        """Inverse-compositional LK over (u, v, angle), or (u, v) at ``angle`` with ``fix_angle``.
+
+        Returns (center, angle, ncc, inlier fraction, truncated).
+        """
         H, W = gray.shape
         c = np.array(center, dtype=np.float64)
         a = float(angle)
@@ -503,11 +515,14 @@ class OrientedBoxFitter:
                 ae = np.abs(e)
                 wts = np.where(ae <= self.huber, 1.0, self.huber / np.maximum(ae, 1e-12)) * ok
                 wts_prev = (ae <= 3.0 * self.huber).astype(np.float64)
-                sdw = lev.sd * wts[:, None]
+                sd = lev.sd[:, :2] if fix_angle else lev.sd
+                sdw = sd * wts[:, None]
                 try:
-                    dp = np.linalg.solve(sdw.T @ lev.sd, sdw.T @ e)
+                    dp = np.linalg.solve(sdw.T @ sd, sdw.T @ e)
                 except np.linalg.LinAlgError:
                     return None
+                if fix_angle:
+                    dp = np.append(dp, 0.0)
                 a = a - dp[2]
                 ca, sa = np.cos(a), np.sin(a)
                 c = c - np.array([ca * dp[0] - sa * dp[1], sa * dp[0] + ca * dp[1]])
@@ -630,6 +645,21 @@ class OrientedBoxFitter:
             tpl.cand_sum += cand
             tpl.ratio_sum += np.where(cand, ratio, 0.0)
             self._shadow_hist += np.histogram(ratio[cand], bins=np.append(_SHADOW_BINS, _SHADOW_BINS[-1] + 0.01))[0]
+        if tpl.fg_count in self.mask_refine_at:
+            self._refine_mask(tpl)
+
+    def _refine_mask(self, tpl: _Template, keep_at_least: float = 0.5) -> None:
+        """Leave the ground out of a template: the pixels that follow the ground sliding under it, and its cast shadow.
+
+        They were in the first blob masks, but they do not move with the vehicle: on
+        textured ground (stripes, patches) they pull the alignment along the road.
+        Skipped when less than ``keep_at_least`` of the mask would remain.
+        """
+        ground = _follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr)
+        mask = tpl.mask & ~ground
+        if mask.sum() >= keep_at_least * tpl.mask.sum() and mask.sum() >= 20:
+            tpl.mask = mask
+            tpl._build()
 
     def _estimate_body(self, tpl: _Template, angle_rad: float | None = None) -> BodyGeometry:
         if tpl.fg_count < 1:

@@ -210,3 +210,38 @@ def test_cast_shadow_is_cut_only_on_the_sides_facing_away_from_the_sun():
     # the sun is behind that end: the dark band is the vehicle's own, it stays
     kept, trimmed = _trim_cast_shadow(cov, shadow, skip=2, sides=(True, False, True, True))
     assert trimmed == (False, False, False, False) and np.array_equal(kept, cov)
+
+
+def test_alignment_at_a_fixed_heading_moves_only_the_centre():
+    """The fall-back alignment for a vehicle the ground pulls aside: the heading stays, the shift is found."""
+    rng = np.random.default_rng(4)
+    H, W = 120, 200
+    plate = textured(rng, H, W)
+    body = textured(rng, H, W, amp=40, base=200)
+    c_true, a_true = np.array([100.0, 60.0]), np.deg2rad(12.0)
+
+    def frame(c):
+        m = rect_mask(H, W, c, a_true, 60.0, 26.0)
+        R = np.array([[np.cos(a_true), -np.sin(a_true)], [np.sin(a_true), np.cos(a_true)]])
+        A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
+        tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        return np.clip(m * tex + (1 - m) * plate, 0, 255).astype(np.uint8), m >= 0.5
+
+    fitter = OrientedBoxFitter()
+    img0, m0 = frame(c_true)
+    fitter.fit(img0, one_blob(m0, 0))  # no prior: nothing to align yet
+    from truebox.generator.extract.fit import _Template, BodyGeometry, to_gray
+
+    chip_w, chip_h = 81, 41
+    probe = _Template(np.zeros((chip_h, chip_w), np.float32), np.ones((chip_h, chip_w), bool), BodyGeometry(np.zeros(2), 0.0, 60, 26, 0), ())
+    A = probe.affine(c_true, a_true)
+    chip = cv2.warpAffine(to_gray(img0), A, (chip_w, chip_h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    tpl = _Template(chip, np.ones((chip_h, chip_w), bool), BodyGeometry(np.zeros(2), 0.0, 60, 26, 0), (2.0, 0.0))
+    img1, _ = frame(c_true + [1.3, -0.6])
+    res = fitter._align(to_gray(img1), tpl, c_true, a_true + np.deg2rad(1.5), None, fix_angle=True)
+    assert res is not None
+    c, a = res[0], res[1]
+    assert a == pytest.approx(a_true + np.deg2rad(1.5), abs=1e-12)  # the heading was not touched
+    assert np.linalg.norm(c - (c_true + [1.3, -0.6])) < 0.6  # the shift was found despite the wrong heading
+    free = fitter._align(to_gray(img1), tpl, c_true, a_true + np.deg2rad(1.5), None)
+    assert abs(np.rad2deg(free[1] - a_true)) < 0.1  # while the free alignment turns back to the true heading
