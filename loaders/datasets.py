@@ -214,7 +214,9 @@ class RowGroupShuffleSampler(Sampler[int]):
         self.epoch = 0
         self.rank, self.world_size = _rank_world(rank, world_size)
         if num_workers < 0 or (num_workers > 1 and (batch_size is None or batch_size < 1)):
-            raise ValueError(f"num_workers {num_workers}, batch_size {batch_size}: per-worker streams need num_workers >= 0 and batch_size >= 1")
+            raise ValueError(
+                f"num_workers {num_workers}, batch_size {batch_size}: per-worker streams need num_workers >= 0 and batch_size >= 1"
+            )
         self.num_workers = int(num_workers)
         self.batch_size = batch_size
 

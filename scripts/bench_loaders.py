@@ -253,7 +253,8 @@ def run_table(title: str, methods: dict, baselines: dict[str, str], n: int, repe
             + " ".join(f"{ratios[b]:7.2f} ({cpu_ratios[b]:4.2f})" for b in cols)
         )
         out[name] = {"frames_per_s": rates[name], "cpu_ms_per_frame": cpu[name], "ratios": ratios, "cpu_ratios": cpu_ratios}
-    print("   x " + ", x ".join(f"{k} = {v}" for k, v in baselines.items()) + ": median per-pass throughput ratio (in brackets: CPU-time ratio, baseline / method)")
+    names = ", x ".join(f"{k} = {v}" for k, v in baselines.items())
+    print(f"   x {names}: median per-pass throughput ratio (in brackets: CPU-time ratio, baseline / method)")
     return out
 
 
@@ -375,7 +376,8 @@ def profile(root: Path, split: str, batch: int) -> dict:
     cchunks = [csamples[i : i + batch] for i in range(0, n - batch + 1, batch)]
     cm["collate (tuple(zip(*batch)))"] = _ms_per(_zip_collate, cchunks, 3) / batch
     def coco_batch(k):
-        return _zip_collate([(to_tensor(images[i % len(images)]), wrapped._wrapper(i, (images[i % len(images)], tgts[i]))[1]) for i in range(k * batch, (k + 1) * batch)])
+        picked = [(i, images[i % len(images)]) for i in range(k * batch, (k + 1) * batch)]
+        return _zip_collate([(to_tensor(im), wrapped._wrapper(i, (im, tgts[i]))[1]) for i, im in picked])
 
     cm["IPC worker side"], cm["IPC main side"] = _ipc_ms(coco_batch, len(cchunks), batch)
 
@@ -407,6 +409,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--downscale", type=int, default=2, help="the reduced-resolution comparison's scale (1: skip it)")
     ap.add_argument("--profile", action="store_true", help="print the per-stage breakdown first")
+    ap.add_argument("--tables", default="full,reduced,labels", help="which comparisons to run (comma-separated: full, reduced, labels)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args()
@@ -454,6 +457,10 @@ def main() -> int:
         ds = CocoDetection(root / C.images_dir(args.split), root / C.annotations_path(args.split), transforms=transforms)
         return wrap_dataset_for_transforms_v2(ds)
 
+    tables = set(args.tables.split(","))
+    unknown = tables - {"full", "reduced", "labels"}
+    if unknown:
+        raise SystemExit(f"--tables: unknown {sorted(unknown)} (expected full, reduced, labels)")
     coco_full = coco(v2.PILToTensor())
     frames_ds = FrameDataset(root, args.split)
     full = {
@@ -467,19 +474,20 @@ def main() -> int:
         "CocoDetection_v2": lambda: DataLoader(coco_full, collate_fn=_zip_collate, **kw),
         "CocoDetection_v2+collate_frames": lambda: DataLoader(coco_full, collate_fn=collate_frames, **kw),
     }
-    figures["full"] = run_table(
-        f"full resolution {width}x{height}, uint8 CHW images + targets, {W} workers, batch {B}",
-        full, {"bare": "bare_decode", "coco": "CocoDetection_v2"}, n, args.repeats,
-    )  # fmt: skip
-    ours = figures["full"]["FrameStream_shuffle"]
-    print(
-        f"target: >= 0.90 x bare_decode and >= 2.00 x CocoDetection_v2; FrameStream_shuffle: "
-        f"{ours['ratios']['bare_decode']:.2f} x bare, {ours['ratios']['CocoDetection_v2']:.2f} x coco "
-        f"(CPU time: {ours['cpu_ratios']['bare_decode']:.2f} x bare, {ours['cpu_ratios']['CocoDetection_v2']:.2f} x coco)"
-    )
+    if "full" in tables:
+        figures["full"] = run_table(
+            f"full resolution {width}x{height}, uint8 CHW images + targets, {W} workers, batch {B}",
+            full, {"bare": "bare_decode", "coco": "CocoDetection_v2"}, n, args.repeats,
+        )  # fmt: skip
+        ours = figures["full"]["FrameStream_shuffle"]
+        print(
+            f"target: >= 0.90 x bare_decode and >= 2.00 x CocoDetection_v2; FrameStream_shuffle: "
+            f"{ours['ratios']['bare_decode']:.2f} x bare, {ours['ratios']['CocoDetection_v2']:.2f} x coco "
+            f"(CPU time: {ours['cpu_ratios']['bare_decode']:.2f} x bare, {ours['cpu_ratios']['CocoDetection_v2']:.2f} x coco)"
+        )
 
     s = args.downscale
-    if s != 1:
+    if s != 1 and "reduced" in tables:
         size = (-(-height // s), -(-width // s))
         resize = v2.Resize(size, antialias=True)
         coco_pil = coco(v2.Compose([resize, v2.PILToTensor()]))
@@ -499,14 +507,15 @@ def main() -> int:
         r = res[f"FrameStream_shuffle(downscale={s})"]["ratios"]
         print(f"FrameStream(downscale={s}) vs the faster CocoDetection_v2 + v2.Resize: {min(r.values()):.2f} x")
 
-    labels = {
+    labels = {} if "labels" not in tables else {
         "labels_only (FrameDataset images=False)": lambda: DataLoader(labels_ds, collate_fn=collate_frames, **kw),
         "CocoDetection_v2 annotations (no decode)": lambda: DataLoader(CocoAnnotations(root, args.split), collate_fn=_zip_collate, **kw),
     }
-    figures["labels"] = run_table(
-        f"labels only: ours = every target field, coco = image_id/boxes/labels; {W} workers, batch {B}",
-        labels, {"coco": "CocoDetection_v2 annotations (no decode)"}, n, args.repeats,
-    )  # fmt: skip
+    if labels:
+        figures["labels"] = run_table(
+            f"labels only: ours = every target field, coco = image_id/boxes/labels; {W} workers, batch {B}",
+            labels, {"coco": "CocoDetection_v2 annotations (no decode)"}, n, args.repeats,
+        )  # fmt: skip
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
     if tmp is not None:
