@@ -33,7 +33,7 @@ from truebox.generator.geometry import wrap_angle
 from truebox.generator.groundmap import GroundMap
 from truebox.schemas import tracks as T
 
-__all__ = ["PlateTracks", "FrameInput", "track_frames", "tracks_table", "classify", "run_extract"]
+__all__ = ["PlateTracks", "FrameInput", "track_frames", "merge_rigid_pieces", "tracks_table", "classify", "run_extract"]
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,132 @@ def track_frames(
         store.add(fr.frame, states, templated)
         if on_frame is not None:
             on_frame(fr, states, fitter)
-    return _assemble(store, fitter, plate_size, min_rows, min_confidence)
+    plate = _assemble(store, fitter, plate_size, min_rows, min_confidence)
+    return merge_rigid_pieces(plate, fitter.max_length_px) if fitter.max_length_px > 0 else plate
+
+
+def merge_rigid_pieces(
+    plate: PlateTracks, max_length_px: float, *, min_common: int = 10, max_turn_deg: float = 3.0, tolerance: float = 0.15
+) -> PlateTracks:
+    """Join tracks that are pieces of one vehicle: they move as one rigid body, end to end.
+
+    A detector may cut a vehicle in two where its colour meets the road's (a
+    tractor's cab and a pale trailer), and each piece becomes a track with its own
+    template. Two tracks are one vehicle when, on at least ``min_common`` common
+    frames, their headings agree within ``max_turn_deg``, the second one's centre
+    stays fixed in the first one's body frame (spread below ``tolerance`` of the
+    narrower width), the two boxes meet end to end (a gap or overlap within
+    ``tolerance`` of that width, their axes within a third of it) and together
+    they are no longer than ``max_length_px``. Two vehicles following each other
+    keep a gap and never hold it to a few centimetres. The joined track is the
+    union box of the two, on every frame either piece was seen (the other piece's
+    place from the fixed offset); ids are renumbered by first appearance.
+
+    Args:
+        plate: tracks in plate pixels.
+        max_length_px: the longest vehicle the capture's classes allow, plate pixels.
+    """
+    ids = list(dict.fromkeys(plate.track_id.tolist()))
+    if len(ids) < 2:
+        return plate
+    rows = {t: np.flatnonzero(plate.track_id == t) for t in ids}
+    parent = {t: t for t in ids}
+    joined: dict[int, tuple] = {}  # follower -> (leader, offset in the leader's body frame, its (length, width) there)
+    for a_i, ta in enumerate(ids):
+        for tb in ids[a_i + 1 :]:
+            if parent[ta] != ta or parent[tb] != tb:
+                continue
+            # the leader is the piece with the clearer axis (the longer for its width)
+            lead, fol = (ta, tb) if plate.length_px[rows[ta][0]] / plate.width_px[rows[ta][0]] >= plate.length_px[rows[tb][0]] / plate.width_px[rows[tb][0]] else (tb, ta)
+            ra, rb = rows[lead], rows[fol]
+            common, ia, ib = np.intersect1d(plate.frame[ra], plate.frame[rb], return_indices=True)
+            if common.size < min_common:
+                continue
+            ia, ib = ra[ia], rb[ib]
+            turn = np.abs(np.angle(np.exp(2j * (plate.angle_rad[ib] - plate.angle_rad[ia]))) / 2.0)
+            la, wa = plate.length_px[ra[0]], plate.width_px[ra[0]]
+            lb, wb = plate.length_px[rb[0]], plate.width_px[rb[0]]
+            if np.rad2deg(turn).max() > max_turn_deg:
+                # a near-square piece (a cab) may have taken its axis across: compare it turned by 90 degrees
+                if lb > 1.25 * wb or np.rad2deg(np.abs(turn - np.pi / 2)).max() > max_turn_deg:
+                    continue
+                lb, wb = wb, lb
+            a = plate.angle_rad[ia]
+            d = plate.center_px[ib] - plate.center_px[ia]
+            along = np.cos(a) * d[:, 0] + np.sin(a) * d[:, 1]
+            across = -np.sin(a) * d[:, 0] + np.cos(a) * d[:, 1]
+            wmin = min(wa, wb)
+            if max(along.std(), across.std()) > tolerance * wmin:
+                continue
+            gap = abs(along.mean()) - 0.5 * (la + lb)
+            if abs(gap) > tolerance * wmin or abs(across.mean()) > wmin / 3.0:
+                continue
+            if abs(along.mean()) + 0.5 * (la + lb) > max_length_px:
+                continue
+            parent[fol] = lead
+            joined[fol] = (lead, np.array([along.mean(), across.mean()]), (lb, wb))
+    if not joined:
+        return plate
+    out = {k: [] for k in ("frame", "time", "center", "angle", "L", "W", "score", "trunc", "occ", "id", "front")}
+    for t in ids:
+        if parent[t] != t:
+            continue
+        parts = [(t, np.zeros(2), (plate.length_px[rows[t][0]], plate.width_px[rows[t][0]]))]
+        parts += [(f, off, size) for f, (lead, off, size) in joined.items() if lead == t]
+        # the union box in the leader's body frame: along [lo, hi], across [ylo, yhi]
+        lo = min(o[0] - 0.5 * sz[0] for _, o, sz in parts)
+        hi = max(o[0] + 0.5 * sz[0] for _, o, sz in parts)
+        ylo = min(o[1] - 0.5 * sz[1] for _, o, sz in parts)
+        yhi = max(o[1] + 0.5 * sz[1] for _, o, sz in parts)
+        mid = np.array([0.5 * (lo + hi), 0.5 * (ylo + yhi)])
+        by_frame: dict[int, list] = {}
+        for p, off, _ in parts:  # the leader first: its own rows win
+            for r in rows[p]:
+                by_frame.setdefault(int(plate.frame[r]), []).append((r, off))
+        lead_angle = dict(zip(plate.frame[rows[t]].tolist(), plate.angle_rad[rows[t]].tolist()))
+        for fr in sorted(by_frame):
+            r, off = by_frame[fr][0]
+            # the heading is the leader's; a follower seen alone lends its place, turned onto the leader's axis
+            a = lead_angle.get(fr, _nearest_angle(plate, rows[t], fr))
+            R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+            c_lead = plate.center_px[r] - R @ off
+            group = [q for q, _ in by_frame[fr]]
+            out["frame"].append(fr)
+            out["time"].append(plate.time_s[r])
+            out["center"].append(c_lead + R @ mid)
+            out["angle"].append(a)
+            out["L"].append(hi - lo)
+            out["W"].append(yhi - ylo)
+            out["score"].append(max(plate.score[q] for q in group))
+            out["trunc"].append(any(plate.truncated[q] for q in group))
+            out["occ"].append(any(plate.occluded[q] for q in group))
+            out["id"].append(t)
+            out["front"].append(any(plate.front_known[q] for q in group))
+    first = {}
+    for fr, t in zip(out["frame"], out["id"]):
+        first[t] = min(first.get(t, fr), fr)
+    renum = {t: k for k, t in enumerate(sorted(first, key=lambda t: (first[t], t)), start=1)}
+    n = len(out["frame"])
+    order = np.lexsort((np.array([renum[t] for t in out["id"]]), np.asarray(out["frame"])))
+    return PlateTracks(
+        frame=np.asarray(out["frame"], dtype=np.int64)[order],
+        time_s=np.asarray(out["time"], dtype=np.float64)[order],
+        track_id=np.array([renum[t] for t in out["id"]], dtype=np.int64)[order],
+        center_px=np.asarray(out["center"], dtype=np.float64).reshape(n, 2)[order],
+        angle_rad=np.asarray(out["angle"], dtype=np.float64)[order],
+        length_px=np.asarray(out["L"], dtype=np.float64)[order],
+        width_px=np.asarray(out["W"], dtype=np.float64)[order],
+        score=np.asarray(out["score"], dtype=np.float64)[order],
+        truncated=np.asarray(out["trunc"], dtype=bool)[order],
+        occluded=np.asarray(out["occ"], dtype=bool)[order],
+        front_known=np.asarray(out["front"], dtype=bool)[order],
+        plate_size=plate.plate_size,
+    )
+
+
+def _nearest_angle(plate: PlateTracks, rows: np.ndarray, frame: int) -> float:
+    """The heading of the track's row nearest in frames to ``frame``."""
+    return float(plate.angle_rad[rows[np.argmin(np.abs(plate.frame[rows] - frame))]])
 
 
 def _assemble(

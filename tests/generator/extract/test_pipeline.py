@@ -489,3 +489,41 @@ def test_warmup_rows_take_the_first_confident_motion():
     trunc[:2] = True
     c, _ = backfill_warmup(t, ids, noisy_c, noisy_a, score, trunc)
     np.testing.assert_allclose(c, noisy_c)
+
+
+def _pieces(specs, n=20):
+    """PlateTracks of rigid boxes moving along +u at 3 px a frame: specs = [(track_id, offset_along, offset_across, L, W, angle_extra)]."""
+    from truebox.generator.extract.pipeline import PlateTracks
+
+    rows = []
+    for k in range(n):
+        for tid, da, dc, L, W, extra in specs:
+            rows.append((k, k / 30.0, tid, [100.0 + 3.0 * k + da, 200.0 + dc], extra, L, W))
+    rows.sort(key=lambda r: (r[0], r[2]))
+    m = len(rows)
+    return PlateTracks(
+        frame=np.array([r[0] for r in rows]), time_s=np.array([r[1] for r in rows]), track_id=np.array([r[2] for r in rows]),
+        center_px=np.array([r[3] for r in rows], float), angle_rad=np.array([r[4] for r in rows], float),
+        length_px=np.array([r[5] for r in rows], float), width_px=np.array([r[6] for r in rows], float),
+        score=np.ones(m), truncated=np.zeros(m, bool), occluded=np.zeros(m, bool), front_known=np.ones(m, bool), plate_size=(640, 480),
+    )  # fmt: skip
+
+
+def test_pieces_of_one_truck_become_one_track_but_two_vehicles_do_not():
+    from truebox.generator.extract.pipeline import merge_rigid_pieces
+
+    # a 90 px trailer and, touching its front, a 30 x 31 px cab whose axis came out across
+    truck = _pieces([(1, 0.0, 0.0, 90.0, 30.0, 0.0), (2, 60.5, 0.0, 31.0, 30.0, np.pi / 2)])
+    out = merge_rigid_pieces(truck, max_length_px=200.0)
+    assert set(out.track_id.tolist()) == {1}
+    assert np.allclose(out.length_px, 120.5) and np.allclose(out.width_px, 31.0)  # the cab is 31 px across the truck
+    k0 = out.frame == 0
+    assert np.allclose(out.center_px[k0][0], [100.0 + (76.0 - 45.0) / 2.0, 200.0], atol=0.3)  # union of [-45, 45] and [45, 76]
+    assert np.allclose(out.angle_rad, 0.0)
+    # two cars nose to tail with a 12 px gap, and two side by side: vehicles, not pieces
+    follow = merge_rigid_pieces(_pieces([(1, 0.0, 0.0, 50.0, 20.0, 0.0), (2, 62.0, 0.0, 50.0, 20.0, 0.0)]), max_length_px=200.0)
+    assert set(follow.track_id.tolist()) == {1, 2}
+    side = merge_rigid_pieces(_pieces([(1, 0.0, 0.0, 50.0, 20.0, 0.0), (2, 0.0, 21.0, 50.0, 20.0, 0.0)]), max_length_px=200.0)
+    assert set(side.track_id.tolist()) == {1, 2}
+    # too long together for any class
+    assert set(merge_rigid_pieces(truck, max_length_px=100.0).track_id.tolist()) == {1, 2}
