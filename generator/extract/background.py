@@ -19,7 +19,7 @@ import numpy as np
 from truebox.generator.extract.stabilize import valid_mask_for, warp_to_plate
 from truebox.generator.extract.types import Frame, Registration
 
-__all__ = ["BackgroundModel", "local_gain", "neutral_fill", "nearest_fill", "window_median"]
+__all__ = ["BackgroundModel", "local_gain", "neutral_fill", "nearest_fill"]
 
 
 @dataclass(frozen=True)
@@ -142,12 +142,12 @@ def local_gain(
     lr = np.log((f + 8.0) / (b + 8.0))
     code = np.clip(128.0 + 64.0 * lr, 0, 255).astype(np.uint8)
     nearest_fill(code, valid)
-    med = window_median(code, window_px)
+    med = _median(code, window_px)
     if fine_window_px:
         off = np.abs(code.astype(np.int16) - med.astype(np.int16)).max(axis=2) > 10  # > ~15 % off the coarse gain
         off = cv2.dilate(off.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & valid
         code[off] = med[off]
-        med = window_median(code, fine_window_px)
+        med = _median(code, fine_window_px)
     return np.exp((med.astype(np.float32) - 128.0) / 64.0)
 
 
@@ -179,21 +179,7 @@ def nearest_fill(img: np.ndarray, valid: np.ndarray) -> None:
     flat[np.flatnonzero(bad.ravel())] = flat[src]
 
 
-def window_median(code: np.ndarray, window_px: int) -> np.ndarray:
-    """Median of a uint8 ``(h, w[, c])`` image over a square window of about ``window_px``, same grid.
-
-    Windows wider than 7 px are taken on a grid subsampled so that the window spans 7
-    of its pixels (the median of 7 x 7 samples spread over the window), then
-    interpolated back: a median over a large window costs many times more. Samples, not block means: an object covering under half the window
-    covers under half the samples, so it still does not move the median.
-    """
-    h, w = code.shape[:2]
+def _median(code: np.ndarray, window_px: int) -> np.ndarray:
     k = max(3, int(window_px) | 1)
-    k = min(k, (min(h, w) // 2) * 2 - 1) if min(h, w) > 3 else 1
-    if k < 3:
-        return code
-    if k <= 7:
-        return cv2.medianBlur(code, k)
-    r = k / 7.0
-    small = cv2.resize(code, (max(7, int(round(w / r))), max(7, int(round(h / r)))), interpolation=cv2.INTER_NEAREST)
-    return cv2.resize(cv2.medianBlur(small, 7), (w, h), interpolation=cv2.INTER_LINEAR)
+    k = min(k, 255, (min(code.shape[:2]) // 2) * 2 - 1) if min(code.shape[:2]) > 3 else 1
+    return cv2.medianBlur(code, k) if k >= 3 else code

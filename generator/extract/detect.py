@@ -28,7 +28,7 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
-from truebox.generator.extract.background import BackgroundModel, local_gain, neutral_fill, window_median
+from truebox.generator.extract.background import BackgroundModel, local_gain, neutral_fill
 from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
 from truebox.generator.spec import VehicleClass
@@ -171,6 +171,7 @@ class MotionDetector:
         self.ground_ncc = None if ground_ncc is None else float(ground_ncc)
         self.ground_chroma = float(ground_chroma)
         self._cores = np.zeros((self.work_size[1], self.work_size[0]), bool)
+        self._low = np.zeros((self.work_size[1], self.work_size[0]), np.uint8)
         self._close = _disc(0.2 * work_px_per_m)
         self._core = _disc(core_fraction * self.min_width_m * work_px_per_m)
         self._core_r = int(np.ceil(core_fraction * self.min_width_m * work_px_per_m / 2.0)) + 1
@@ -296,12 +297,15 @@ class MotionDetector:
         small = cv2.resize(diff.astype(np.float32), gsize, interpolation=cv2.INTER_AREA)
         code = np.clip(small * 8.0, 0, 255).astype(np.uint8)
         neutral_fill(code, cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool))
-        med = window_median(code, self._gain_window)
+        k = max(3, self._gain_window | 1)
+        k = min(k, 255, (min(gsize) // 2) * 2 - 1)
+        med = cv2.medianBlur(code, k) if k >= 3 else code
         sigma = cv2.resize(med.astype(np.float32) / 8.0 * 1.4826, self.work_size, interpolation=cv2.INTER_LINEAR)
         return sigma
 
-    def _segment(self, diff: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
-        """Foreground as tiles ``(x0, y0, fg)``: uint8 masks of the work grid from ``(x0, y0)``.
+    def _segment(self, diff: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
+        """Foreground as tiles ``(x0, y0, fg, whole)``: uint8 masks of the work grid from ``(x0, y0)``,
+        after and before the cuts between cores.
 
         ``diff``, ``hi`` and ``lo`` are uint8 maps of the work grid (difference, seed and
         growing thresholds).
@@ -313,6 +317,7 @@ class MotionDetector:
         """
         low = cv2.compare(diff, lo, cv2.CMP_GT) // 255
         low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self._close)
+        self._low = low
         self._cores = np.zeros(diff.shape, bool)
         n, lab = cv2.connectedComponents(low, connectivity=8)
         if n <= 1:
@@ -347,9 +352,9 @@ class MotionDetector:
             core = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._core)
             # Restore what the opening shaved off a vehicle (corners, mirrors) but no
             # farther than the disc reaches, so passers-by do not join it.
-            fg = cv2.dilate(core, self._restore) & fg
-            fg = self._split(fg, diff[y0:y1, x0:x1], hi[y0:y1, x0:x1], (x0, y0))
-            tiles.append((x0, y0, fg))
+            whole = cv2.dilate(core, self._restore) & fg
+            fg = self._split(whole, diff[y0:y1, x0:x1], hi[y0:y1, x0:x1], (x0, y0))
+            tiles.append((x0, y0, fg, whole))
         return tiles
 
     def _split(self, fg: np.ndarray, diff: np.ndarray, hi: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
@@ -401,7 +406,7 @@ class MotionDetector:
         return out
 
     def _measure(
-        self, tiles: list[tuple[int, int, np.ndarray]], fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, lo: np.ndarray, index: int, time_s: float
+        self, tiles: list[tuple[int, int, np.ndarray, np.ndarray]], fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, lo: np.ndarray, index: int, time_s: float
     ) -> Blobs:
         if not tiles:
             self._ghost_hist = []
@@ -414,9 +419,10 @@ class MotionDetector:
         keep_boxes, keep_masks, areas, lengths, widths, edges, centroids = [], [], [], [], [], [], []
         ghosts: list[np.ndarray] = []
         passed: list[tuple[int, int, int, int, int]] = []
-        for tx, ty, tile in tiles:
+        for tx, ty, tile, whole in tiles:
             n, lab, stats, cents = cv2.connectedComponentsWithStats(tile, connectivity=4)  # 4: the cuts of _split are 4-connected
             th, tw = tile.shape
+            lab_whole = None  # the blobs before the cuts, labelled on first need
             fn_t, bg_t = fn[ty : ty + th, tx : tx + tw], bg[ty : ty + th, tx : tx + tw]
             for i in range(1, n):
                 xl, yl, w, h, area = (int(v) for v in stats[i])
@@ -446,8 +452,16 @@ class MotionDetector:
                     continue  # no vehicle-sized core of strong difference: a halo (a pedestrian's trail), not a body
                 age = self._verdict_age((x, y, x + w, y + h))
                 if age is None:
-                    if self.ground_ncc is not None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2, touches):
-                        continue  # the ground seen through a shadow or a gain change, no vehicle in it
+                    if self.ground_ncc is not None:
+                        # A piece cut from a larger blob is narrower than a whole vehicle:
+                        # its body is measured after a finer opening.
+                        if lab_whole is None:
+                            lab_whole = cv2.connectedComponents(whole, connectivity=8)[1]
+                        j = lab_whole[yl : yl + h, xl : xl + w][crop][0]
+                        piece = area < 0.97 * np.count_nonzero(lab_whole == j)
+                        disc = self._strong_open if piece else self._core
+                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2, touches, disc):
+                            continue  # the ground seen through a shadow or a gain change, no vehicle in it
                     if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):
                         full = np.zeros(fn.shape[:2], bool)
                         full[ty : ty + th, tx : tx + tw] = lab == i
@@ -505,6 +519,7 @@ class MotionDetector:
         lo: np.ndarray,
         min_area_px: float,
         at_edge: bool = False,
+        opening: np.ndarray | None = None,
     ) -> bool:
         """True when the blob holds a vehicle-sized part that is not the ground under other light.
 
@@ -530,7 +545,9 @@ class MotionDetector:
         inside[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = crop
         lr = np.log((f + 8.0) / (b + 8.0))
         lm = lr.mean(axis=2)
+        # the ring is ground only: other foreground (a neighbour, the rest of a cut vehicle) would lift the fit
         ring = ~cv2.dilate(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & self._valid_now[y0:y1, x0:x1]
+        ring &= self._low[y0:y1, x0:x1] == 0
         lit = np.zeros(inside.shape, bool)
         if np.count_nonzero(ring) >= 30:
             hh, ww = inside.shape
@@ -572,7 +589,7 @@ class MotionDetector:
             rough = np.abs(lm - cv2.blur(lm, (5, 5)))
             follows |= (lm >= np.log(0.3)) & (lm <= np.log(0.92)) & (chroma <= self.ground_chroma) & (rough <= 0.05)
         body = (inside & ~follows & ~lit).astype(np.uint8)
-        body = cv2.morphologyEx(body, cv2.MORPH_OPEN, self._core)
+        body = cv2.morphologyEx(body, cv2.MORPH_OPEN, self._core if opening is None else opening)
         self._last_follow = (float(np.count_nonzero(inside & follows)) / max(1, np.count_nonzero(inside)), float(np.count_nonzero(inside & lit)) / max(1, np.count_nonzero(inside)), float(np.count_nonzero(body)) / max(1.0, min_area_px))
         return float(np.count_nonzero(body)) >= 0.5 * min_area_px
 

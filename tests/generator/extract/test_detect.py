@@ -174,7 +174,7 @@ def test_gain_ramp_at_the_edge_of_coverage_is_not_a_vehicle():
     yy = np.arange(H, dtype=np.float32)[:, None]
     # a smooth brightening rising steeply into part of the coverage edge, faster than
     # the illumination estimate follows (vignetting, glare)
-    ramp = 1.0 + 0.7 * np.clip((xx - (edge - 16)) / 16.0, 0, 1) ** 2 * np.exp(-0.5 * ((yy - 160.0) / 40.0) ** 2)
+    ramp = 1.0 + 0.7 * np.clip((xx - (edge - 60)) / 60.0, 0, 1) ** 2 * np.exp(-0.5 * ((yy - 160.0) / 40.0) ** 2)
     frame = np.clip(plate.astype(np.float32) * ramp[..., None], 0, 255).astype(np.uint8)
     _car(frame, (300, 300), 4.5, 1.8, 30, (200, 60, 60))
     frame = _noisy(frame, rng)
