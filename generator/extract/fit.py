@@ -150,6 +150,7 @@ class _Template:
         self.seen = 0
         self.flipped = False
         self.angle: float | None = None  # plate angle of the template's x axis at its last confident frame
+        self.turned = 0.0  # how far (radians) the template turned over its confident frames
         self._build()
 
     def _build(self) -> None:
@@ -233,6 +234,8 @@ class OrientedBoxFitter:
             (at least ``min_ground_corr``, and as a scaled copy of it) with the background plate
             under it, where that background varied by at least ``min_ground_std`` grey levels,
             is ground or shadow, not body (see :func:`_follows_ground`).
+        max_shadow_turn_deg: a vehicle that turned further over its confident frames has no
+            cast shadow cut from its body (the shadow moved round it; see :meth:`_estimate_body`).
         mask_refine_at: after this many confident frames, the template's alignment mask
             drops the pixels found to be ground or cast shadow (see :meth:`_refine_mask`).
         stable_area: relative blob-area change between two frames below which a
@@ -271,6 +274,7 @@ class OrientedBoxFitter:
         min_ground_std: float = 2.0,
         min_ground_corr: float = 0.5,
         mask_refine_at: tuple[int, ...] = (8, 16, 24, 32),
+        max_shadow_turn_deg: float = 60.0,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -301,6 +305,7 @@ class OrientedBoxFitter:
         self.min_ground_std = float(min_ground_std)
         self.min_ground_corr = float(min_ground_corr)
         self.mask_refine_at = tuple(int(n) for n in mask_refine_at)
+        self.max_shadow_turn_deg = float(max_shadow_turn_deg)
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
         self._last_area: dict[int, float] = {}
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
@@ -620,6 +625,8 @@ class OrientedBoxFitter:
 
     def _learn(self, tid, tpl: _Template, gray, bg, c, a, blobs, bi, priors, k) -> None:
         A = tpl.affine(c, a)
+        if tpl.angle is not None:
+            tpl.turned += abs(float(np.angle(np.exp(1j * (a - tpl.angle)))))
         tpl.angle = float(a)
         self._learned += 1
         if tpl.count < self.template_frames:
@@ -665,6 +672,10 @@ class OrientedBoxFitter:
         if tpl.fg_count < 1:
             return tpl.coarse
         coverage, shadow = self._shadow_maps(tpl)
+        if tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
+            # the sun went round the body as it turned: its shadow is no band on one side, and
+            # the masks' mean already leaves it out where it lay less than half of the time
+            shadow = None
         sides = (True, True, True, True)
         sun = self.shadow_direction()
         if shadow is not None and sun is not None and tpl.angle is not None:
@@ -703,7 +714,7 @@ class OrientedBoxFitter:
             return self._sun[1]
         votes = []
         for tpl in list(self._templates.values()) + list(self._retired.values()):
-            if tpl.fg_count < 5 or tpl.angle is None:
+            if tpl.fg_count < 5 or tpl.angle is None or tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
                 continue
             coverage, shadow = self._shadow_maps(tpl)
             if shadow is None:
