@@ -250,7 +250,7 @@ def main() -> int:
     ap.add_argument("--size", nargs=2, type=int, default=[1920, 1080])
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--fps", type=float, default=30.0)
-    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--seed", type=int, nargs="+", default=[5], help="one capture per scenario and seed; with several, a summary over all follows")
     ap.add_argument("--baseline-samples", type=int, default=30)
     ap.add_argument("--cache", type=Path, default=Path("/tmp/truebox-bench"))
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
@@ -259,10 +259,10 @@ def main() -> int:
     import truebox.generator.extract.pipeline as pipeline
 
     pipeline.OrientedBoxFitter = _TimedFitter  # time the fitter inside the real run
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(args.seed[0])
     results = {}
-    for sc in args.scenarios:
-        spec_path = render(sc, args.cache, args.size, args.seconds, args.fps, args.seed)
+    for sc, seed in [(sc, seed) for seed in args.seed for sc in args.scenarios]:
+        spec_path = render(sc, args.cache, args.size, args.seconds, args.fps, seed)
         spec = load_spec(spec_path)
         dec = decode_fps(spec.drone.video)
         _TimedFitter.seconds, _TimedFitter.boxes = 0.0, 0
@@ -281,8 +281,10 @@ def main() -> int:
         res["baseline"] = baseline(spec, tru, args.baseline_samples, rng)
         if res["baseline"]:
             res["fitter_speedup_vs_paper"] = res["baseline"]["seconds_per_vehicle_frame"] / max(res["fitter_s_per_box"], 1e-12)
-        results[sc] = res
+        results[f"{sc}-s{seed}" if len(args.seed) > 1 else sc] = res
         print_result(sc, spec_path, res)
+    if len(results) > 1:
+        print_summary(results)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0
@@ -313,6 +315,23 @@ def print_result(sc: str, spec_path: Path, r: dict) -> None:
     row("fitter ms / vehicle-frame", 1e3 * r["fitter_s_per_box"], 1e3 * b["seconds_per_vehicle_frame"] if b else "")
     if "fitter_speedup_vs_paper" in r:
         row("fitter speed-up vs paper", r["fitter_speedup_vs_paper"], target=">=50")
+
+
+def print_summary(results: dict) -> None:
+    """One line per capture and the mean / worst over all of them."""
+    keys = [("recall", "recall", min), ("precision", "precision", min), ("pos_rmse_m", "C RMSE m", max),
+            ("yaw_rmse_deg", "yaw RMSE deg", max), ("length_err_m", "length err m", max), ("width_err_m", "width err m", max),
+            ("id_switches", "id sw", max), ("yaw_flips", "flips", max)]  # fmt: skip
+    print(f"\n== summary over {len(results)} captures")
+    print(f"{'capture':16s}" + "".join(f"{name:>14s}" for _, name, _ in keys))
+    for cap, r in results.items():
+        print(f"{cap:16s}" + "".join(f"{r[k]:14.3f}" if isinstance(r[k], float) else f"{r[k]:14d}" for k, _, _ in keys))
+    for label, agg in (("mean", np.nanmean), ("worst", None)):
+        vals = []
+        for k, _, worst in keys:
+            col = np.array([float(r[k]) for r in results.values()])
+            vals.append(agg(col) if agg is not None else worst(col))
+        print(f"{label:16s}" + "".join(f"{v:14.3f}" for v in vals))
 
 
 if __name__ == "__main__":
