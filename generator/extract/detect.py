@@ -460,7 +460,7 @@ class MotionDetector:
                         j = lab_whole[yl : yl + h, xl : xl + w][crop][0]
                         piece = area < 0.97 * np.count_nonzero(lab_whole == j)
                         disc = self._strong_open if piece else self._core
-                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2, touches, disc):
+                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2, touches or piece, disc):
                             continue  # the ground seen through a shadow or a gain change, no vehicle in it
                     if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):
                         full = np.zeros(fn.shape[:2], bool)
