@@ -1,7 +1,7 @@
 """MotionDetector: stabilised frame - background -> vehicle blobs in plate pixels.
 
 Per frame, on a downscaled copy of the plate grid (about ``work_px_per_m`` pixels
-per metre):
+per metre; from step 3 on only in padded tiles around the seeded components):
 
 1. the frame's illumination is normalised to the background's (:func:`local_gain`);
 2. the colour difference (largest channel, two-way 3x3 range distance so that
@@ -14,7 +14,12 @@ per metre):
    a blob are restored only near what survived; a blob holding two vehicle-sized
    cores of strong difference (side by side, nose to tail) is cut between them;
 4. connected components are measured in metres through the ground map and kept
-   when they could be a vehicle (area, length, width, fill of their oriented box);
+   when they could be a vehicle (area, length, width, fill of their oriented box)
+   and when the ground does not explain them: a smooth re-fit of the illumination
+   around the blob (a gain ramp, a cloud's soft edge), a dimmed copy of the ground's
+   texture (a cast shadow on textured ground) or, at the edge of the view and for
+   pieces cut off a larger blob, even grey dimming (the shadow of a vehicle still
+   outside, a shadow cut off its vehicle) leave no vehicle-sized part;
 5. a blob whose outline has edges in the background but not in the frame is a
    ghost: the plate shows an object that has left. Ghosts are never reported, and
    one seen in ``ghost_frames`` consecutive frames is written into this detector's
