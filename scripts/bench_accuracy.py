@@ -293,7 +293,7 @@ def main() -> int:
 def print_result(sc: str, spec_path: Path, r: dict) -> None:
     b = r.get("baseline") or {}
     print(f"\n== {sc}  ({spec_path.parent.name}, {r['visible_vehicle_frames']} visible vehicle-frames)")
-    print(f"{'':28s}{'truebox':>12s}{'paper search':>14s}{'target':>10s}")
+    print(f"{'':28s}{'truebox':>12s}{'paper search':>14s}{'target':>10s}   (paper search: template cut at the true box, its best case)")
 
     def row(name, ours, theirs="", target=""):
         fmt = lambda v: f"{v:12.4f}" if isinstance(v, float) else f"{v!s:>12s}"  # noqa: E731
