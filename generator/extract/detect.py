@@ -405,6 +405,11 @@ class MotionDetector:
             cut = np.zeros((h, w), bool)
             cut[:, :-1] |= near[:, :-1] != near[:, 1:]
             cut[:-1, :] |= near[:-1, :] != near[1:, :]
+            line = cut & inside
+            # Vehicles side by side are joined by weak blur only; a cut through strong
+            # difference would halve one vehicle (a long bright car with two cores).
+            if line.any() and np.median(diff[y : y + h, x : x + w][line]) > np.median(hi[y : y + h, x : x + w][line]):
+                continue
             if out is fg:
                 out = fg.copy()
             out[y : y + h, x : x + w][cut & inside] = 0
