@@ -234,6 +234,8 @@ class OrientedBoxFitter:
             (at least ``min_ground_corr``, and as a scaled copy of it) with the background plate
             under it, where that background varied by at least ``min_ground_std`` grey levels,
             is ground or shadow, not body (see :func:`_follows_ground`).
+        px_per_m, edge_slack_m: the plate's ground resolution (None: unknown) and how far
+            inside a blob mask's edge, in metres, a cast shadow's band may begin (at least 4 px).
         max_shadow_turn_deg: a vehicle that turned further over its confident frames has no
             cast shadow cut from its body (the shadow moved round it; see :meth:`_estimate_body`).
         mask_refine_at: after this many confident frames, the template's alignment mask
@@ -266,7 +268,7 @@ class OrientedBoxFitter:
         size_every: int = 5,
         shadow_band: float = 0.1,
         min_shadow_pixels: int = 2000,
-        shadow_peak_share: float = 0.35,
+        shadow_peak_share: float = 0.25,
         min_length_px: float = 0.0,
         min_width_px: float = 0.0,
         max_length_px: float = 0.0,
@@ -275,6 +277,8 @@ class OrientedBoxFitter:
         min_ground_corr: float = 0.5,
         mask_refine_at: tuple[int, ...] = (8, 16, 24, 32),
         max_shadow_turn_deg: float = 60.0,
+        px_per_m: float | None = None,
+        edge_slack_m: float = 0.4,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -306,6 +310,8 @@ class OrientedBoxFitter:
         self.min_ground_corr = float(min_ground_corr)
         self.mask_refine_at = tuple(int(n) for n in mask_refine_at)
         self.max_shadow_turn_deg = float(max_shadow_turn_deg)
+        # how far inside a mask's edge a shadow band may start (the detector grows its masks in metres)
+        self.edge_slack_px = max(4.0, edge_slack_m * px_per_m) if px_per_m else 4.0
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
         self._last_area: dict[int, float] = {}
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
@@ -616,8 +622,10 @@ class OrientedBoxFitter:
         total = h.sum()
         if total < self.min_shadow_pixels:
             return None
-        smooth = np.convolve(h, np.ones(5) / 5.0, mode="same")
-        k = int(np.argmax(smooth))
+        # the peak that stands out most above its surroundings (a broad hump of dark paint does not)
+        narrow = np.convolve(h, np.ones(3) / 3.0, mode="same")
+        broad = np.convolve(h, np.ones(21) / 21.0, mode="same")
+        k = int(np.argmax(narrow - broad))
         near = h[max(k - 5, 0) : k + 6].sum()
         if near < self.shadow_peak_share * total:
             return None
@@ -684,7 +692,7 @@ class OrientedBoxFitter:
             dx, dy = ca * sun[0] + sa * sun[1], -sa * sun[0] + ca * sun[1]
             sides = (dx < -0.15, dx > 0.15, dy < -0.15, dy > 0.15)
         coverage = np.where(_follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr), 0.0, coverage)
-        body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow, shadow_sides=sides)
+        body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow, shadow_sides=sides, edge_slack_px=self.edge_slack_px)
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
@@ -700,7 +708,11 @@ class OrientedBoxFitter:
         # penumbra pixels are lighter than the umbra: the band reaches further up than down
         hi = max(k + 2.0 * self.shadow_band, 1.0 - self.shadow_band)
         shadow = often & (mean_ratio >= k - self.shadow_band) & (mean_ratio <= hi)
-        return coverage, _attached_to_outside(shadow, coverage < 0.5)
+        outside = coverage < 0.5
+        if self.edge_slack_px > 4.0:  # the mask reaches past the shadow's soft outer edge: the outside starts there
+            g = 2 * int(round(self.edge_slack_px - 4.0)) + 1
+            outside = cv2.dilate(outside.astype(np.uint8), np.ones((g, g), np.uint8)).astype(bool)
+        return coverage, _attached_to_outside(shadow, outside)
 
     def shadow_direction(self, min_tracks: int = 2, min_agreement: float = 0.6) -> np.ndarray | None:
         """Unit plate vector from a vehicle towards its cast shadow, voted over every track (None: no consensus).
@@ -719,7 +731,7 @@ class OrientedBoxFitter:
             coverage, shadow = self._shadow_maps(tpl)
             if shadow is None:
                 break
-            ex = _shadow_excess(coverage >= 0.5, shadow)
+            ex = _shadow_excess(coverage >= 0.5, shadow, int(round(self.edge_slack_px)))
             if ex is None:
                 continue
             vx, vy = ex[1] - ex[0], ex[3] - ex[2]
@@ -899,6 +911,7 @@ def body_from_coverage(
     search_px: float = 4.0,
     shadow: np.ndarray | None = None,
     shadow_sides: tuple[bool, bool, bool, bool] = (True, True, True, True),
+    edge_slack_px: float = 4.0,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -916,6 +929,7 @@ def body_from_coverage(
             is measured again without it.
         shadow_sides: the sides of the template frame a shadow may lie on (low column,
             high column, low row, high row).
+        edge_slack_px: how far inside the map's edge a shadow band may begin or pause.
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -961,7 +975,7 @@ def body_from_coverage(
         if shadow is None:
             break
         sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-        aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(4.0 / step)), shadow_sides)
+        aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(edge_slack_px / step)), shadow_sides)
         if angle_rad is not None or attempt == 1 or not any(trimmed):
             break
         # the shadow tilted the moments: measure the axis again on the body alone
@@ -991,7 +1005,7 @@ def body_from_coverage(
             aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             if shadow is not None:
                 sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-                aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(4.0 / step)), shadow_sides)
+                aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(edge_slack_px / step)), shadow_sides)
     inward = trimmed
     rows_on = aligned.max(axis=1) >= 0.5
     cols_on = aligned.max(axis=0) >= 0.5

@@ -621,6 +621,7 @@ def _size_gate(spec, ground_map: GroundMap, plate_size: tuple[int, int], slack: 
         "min_width_px": slack * min(c.min_width_m for c in classes) / m_per_px,
         "max_length_px": max(c.max_length_m for c in classes) / m_per_px / slack,
         "max_width_px": max(c.max_width_m for c in classes) / m_per_px / slack,
+        "px_per_m": 1.0 / m_per_px,
     }
 
 
