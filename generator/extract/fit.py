@@ -1080,10 +1080,14 @@ def _symmetry_axis(
     k = int(np.argmax(scores))
     if scores[k] < 0.5 or k in (0, turns.size - 1):
         return None
-    p, q, r = scores[k - 1], scores[k], scores[k + 1]
-    den = p - 2 * q + r
-    off = 0.5 * (p - r) / den if den < 0 else 0.0
-    return float(angle + turns[k] + off * (turns[1] - turns[0])), float(q)
+    off = _peak_offset(scores[k - 1], scores[k], scores[k + 1])
+    return float(angle + turns[k] + off * (turns[1] - turns[0])), float(scores[k])
+
+
+def _peak_offset(a: float, b: float, c: float) -> float:
+    """Sub-sample offset (in samples) of the peak at ``b`` through its neighbours ``a``, ``c`` (a parabola; 0: no peak)."""
+    den = a - 2 * b + c
+    return 0.5 * (a - c) / den if den < 0 else 0.0
 
 
 def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.ndarray, start: float, search: float) -> float | None:
@@ -1096,7 +1100,7 @@ def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.nda
     if rows_core.sum() < 8:
         return None
     patch = img[:, cols]
-    best, scores, cands = None, [], np.arange(start - search, start + search + 1e-9, step)
+    scores, cands = [], np.arange(start - search, start + search + 1e-9, step)
     for y in cands:
         # row index i mirrors to 2 * y - ys[i]
         src = (2.0 * y - ys - ys[0]) / step
@@ -1112,11 +1116,7 @@ def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.nda
     k = int(np.argmax(scores))
     if scores[k] < 0.5 or k in (0, scores.size - 1):
         return None
-    a, b, c = scores[k - 1], scores[k], scores[k + 1]
-    den = a - 2 * b + c
-    off = 0.5 * (a - c) / den if den < 0 else 0.0
-    best = float(cands[k] + off * step)
-    return best
+    return float(cands[k] + _peak_offset(scores[k - 1], scores[k], scores[k + 1]) * step)
 
 
 def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float, inward_only: bool = False, inside: int = 1) -> float:
@@ -1136,9 +1136,7 @@ def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float, inw
     i = sel[np.argmax(g[sel])]
     if i in (sel[0], sel[-1]) or g[i] < 2.0 * np.median(g) + 1e-6:
         return at  # no clear edge inside the window
-    a, b, c = g[i - 1], g[i], g[i + 1]
-    den = a - 2 * b + c
-    off = 0.5 * (a - c) / den if den < 0 else 0.0
+    off = _peak_offset(g[i - 1], g[i], g[i + 1])
     return float(t[i] + off * (t[1] - t[0]))
 
 
