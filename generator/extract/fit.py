@@ -318,6 +318,7 @@ class OrientedBoxFitter:
         self._templates: dict[int, _Template] = {}
         self._retired: dict[int, _Template] = {}
         self._learned = 0
+        self._previews: dict[int, tuple[int, BodyGeometry]] = {}
         self._sun: tuple[int, np.ndarray | None] = (-1, None)
 
     # -- public ---------------------------------------------------------------
@@ -488,6 +489,21 @@ class OrientedBoxFitter:
         if tpl is None:
             return None
         return self._estimate_body(tpl, angle_rad)
+
+    def body_preview(self, track_id: int, every: int = 10) -> BodyGeometry | None:
+        """:meth:`body_of` for drawing while frames still come: estimated again only after ``every`` more confident frames.
+
+        It never changes what :meth:`body_of` returns, so an overlay leaves the results as they are.
+        """
+        tid = int(track_id)
+        tpl = self._templates.get(tid) or self._retired.get(tid)
+        if tpl is None:
+            return None
+        cached = self._previews.get(tid)
+        if cached is None or tpl.fg_count - cached[0] >= every or tpl.fg_count < cached[0]:
+            cached = (tpl.fg_count, self._estimate_body(tpl))
+            self._previews[tid] = cached
+        return cached[1]
 
     # -- internals ------------------------------------------------------------
 
@@ -1045,8 +1061,9 @@ def _symmetry_axis(
 ) -> tuple[float, float] | None:
     """Axis angle (radians, within ``search_deg`` of ``angle``, through ``centre``) about which ``image`` mirrors best inside ``mask``.
 
-    The chip is resampled in the axis frame for each trial turn; the mirror line may
-    also slide across by up to ``shift_px``. The best turn is refined by a parabola
+    The chip is resampled in the axis frame for each trial turn (every fourth step
+    first, then every step around the best of those); the mirror line may also
+    slide across by up to ``shift_px``. The best turn is refined by a parabola
     through its neighbours. Returns ``(angle, ncc)``, or None when no trial
     correlates (NCC < 0.5) or the best turn lies at the end of the search (no clear
     optimum inside it).
@@ -1054,34 +1071,42 @@ def _symmetry_axis(
     h, w = image.shape
     half = 0.5 * np.hypot(h, w)
     xs = np.arange(-half, half + 1.0)
-    ys = np.arange(-0.5 * h - 2, 0.5 * h + 3.0)
+    ys = np.arange(-(h // 2) - 3.0, h // 2 + 4.0)  # integer rows: a mirror about y = o is a row flip and shift
     X, Y = np.meshgrid(xs, ys)
-    turns = np.deg2rad(np.arange(-search_deg, search_deg + 1e-9, step_deg))
     shifts = np.arange(-shift_px, shift_px + 1e-9, 0.5)
-    scores = np.full(turns.size, -1.0)
-    for i, t in enumerate(turns):
+    rows = np.arange(ys.size)
+
+    def score(t: float) -> float:
         ca, sa = np.cos(angle + t), np.sin(angle + t)
+        mx = (centre[0] + ca * X - sa * Y).astype(np.float32)
+        my = (centre[1] + sa * X + ca * Y).astype(np.float32)
+        a = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        ma = cv2.remap(mask.astype(np.float32), mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0.5
         best = -1.0
         for o in shifts:
-            ym = 2.0 * o - Y  # mirror about the line y = o
-            mx = (centre[0] + ca * X - sa * Y).astype(np.float32)
-            my = (centre[1] + sa * X + ca * Y).astype(np.float32)
-            mx2 = (centre[0] + ca * X - sa * ym).astype(np.float32)
-            my2 = (centre[1] + sa * X + ca * ym).astype(np.float32)
-            a = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            b = cv2.remap(image, mx2, my2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            ma = cv2.remap(mask.astype(np.float32), mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            mb = cv2.remap(mask.astype(np.float32), mx2, my2, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            sel = (ma > 0.5) & (mb > 0.5)
-            if sel.sum() < 50:
-                continue
-            best = max(best, _ncc(a[sel], b[sel]))
-        scores[i] = best
-    k = int(np.argmax(scores))
-    if scores[k] < 0.5 or k in (0, turns.size - 1):
+            # row i (y = ys[0] + i) mirrors to y' = 2 o - y, row 2 (o - ys[0]) - i; o is a multiple of 0.5
+            j = int(round(2.0 * (o - ys[0]))) - rows
+            ok = (j >= 0) & (j < ys.size)
+            sel = ma[ok] & ma[j[ok]]
+            if sel.sum() >= 50:
+                best = max(best, _ncc(a[ok][sel], a[j[ok]][sel]))
+        return best
+
+    # coarse turns first (4 steps apart), then every step around the best of them
+    step = np.deg2rad(step_deg)
+    n = int(round(search_deg / step_deg))
+    coarse = np.arange(-n, n + 1, 4)
+    if coarse[-1] != n:
+        coarse = np.append(coarse, n)
+    cs = np.array([score(i * step) for i in coarse])
+    k0 = int(coarse[int(np.argmax(cs))])
+    fine = np.arange(max(k0 - 4, -n), min(k0 + 4, n) + 1)
+    fs = {int(i): float(cs[list(coarse).index(i)]) if i in coarse else score(i * step) for i in fine}
+    k = max(fs, key=fs.get)
+    if fs[k] < 0.5 or k in (-n, n):
         return None
-    off = _peak_offset(scores[k - 1], scores[k], scores[k + 1])
-    return float(angle + turns[k] + off * (turns[1] - turns[0])), float(scores[k])
+    off = _peak_offset(fs.get(k - 1, fs[k]), fs[k], fs.get(k + 1, fs[k]))
+    return float(angle + (k + off) * step), float(fs[k])
 
 
 def _peak_offset(a: float, b: float, c: float) -> float:

@@ -49,7 +49,7 @@ def draw_tracks(image: np.ndarray, states, fitter=None, scale: float = 1.0) -> n
         c = states.center_px[i].astype(np.float64)
         a = float(states.angle_rad[i])
         L, W = float(states.length_px[i]), float(states.width_px[i])
-        body = fitter.body_of(tid) if fitter is not None and fitter.has_template(tid) else None
+        body = fitter.body_preview(tid) if fitter is not None and fitter.has_template(tid) else None
         if body is not None:
             ca, sa = np.cos(a), np.sin(a)
             c = c + np.array([ca * body.offset_px[0] - sa * body.offset_px[1], sa * body.offset_px[0] + ca * body.offset_px[1]])
