@@ -234,6 +234,8 @@ class OrientedBoxFitter:
             (at least ``min_ground_corr``, and as a scaled copy of it) with the background plate
             under it, where that background varied by at least ``min_ground_std`` grey levels,
             is ground or shadow, not body (see :func:`_follows_ground`).
+        min_turn_speed_pxps: below this speed the direction of motion is too noisy to turn a
+            vehicle's heading by (see :meth:`_heading_from_motion`).
         px_per_m, edge_slack_m: the plate's ground resolution (None: unknown) and how far
             inside a blob mask's edge, in metres, a cast shadow's band may begin (at least 4 px).
         max_shadow_turn_deg: a vehicle that turned further over its confident frames has no
@@ -279,6 +281,7 @@ class OrientedBoxFitter:
         max_shadow_turn_deg: float = 60.0,
         px_per_m: float | None = None,
         edge_slack_m: float = 0.4,
+        min_turn_speed_pxps: float = 20.0,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -310,6 +313,7 @@ class OrientedBoxFitter:
         self.min_ground_corr = float(min_ground_corr)
         self.mask_refine_at = tuple(int(n) for n in mask_refine_at)
         self.max_shadow_turn_deg = float(max_shadow_turn_deg)
+        self.min_turn_speed_pxps = float(min_turn_speed_pxps)
         # how far inside a mask's edge a shadow band may start (the detector grows its masks in metres)
         self.edge_slack_px = max(4.0, edge_slack_m * px_per_m) if px_per_m else 4.0
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
@@ -319,6 +323,7 @@ class OrientedBoxFitter:
         self._retired: dict[int, _Template] = {}
         self._learned = 0
         self._previews: dict[int, tuple[int, BodyGeometry]] = {}
+        self._free_heading: dict[int, tuple[float, float]] = {}
         self._sun: tuple[int, np.ndarray | None] = (-1, None)
 
     # -- public ---------------------------------------------------------------
@@ -407,13 +412,16 @@ class OrientedBoxFitter:
                 continue  # the vehicle has gone and the alignment sits on the plate
             if inliers < self.occluded_inliers and not self._agrees(c, a, c0, float(_angle_of(f0)), tpl):
                 # a partly hidden vehicle, or one on striped ground, may slide or turn along what pulls it:
-                # align again at the predicted heading, and trust it only where the motion allows
-                res = self._align(gray, tpl, c0, float(_angle_of(f0)), valid_mask, fix_angle=True)
-                if res is None or res[2] < self.min_score or res[3] < self.min_inliers or not self._agrees(res[0], res[1], c0, float(_angle_of(f0)), tpl):
+                # align again at the heading the motion gives, and trust it only where the motion allows
+                a_fb = self._heading_from_motion(tid, priors, k, float(_angle_of(f0)))
+                res = self._align(gray, tpl, c0, a_fb, valid_mask, fix_angle=True)
+                if res is None or res[2] < self.min_score or res[3] < self.min_inliers or not self._agrees(res[0], res[1], c0, a_fb, tpl):
                     lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
                     continue
                 c, a, score, inliers, truncated = res
                 inliers = min(inliers, self.occluded_inliers - 1e-6)  # flagged occluded, teaches nothing
+            else:
+                self._remember_heading(tid, priors, k, a)
             if any(_same_place(c, tpl.coarse.width_px, r) for r in out):
                 continue  # an older track already holds this vehicle: the newer one is a duplicate
             bi = label(c)
@@ -577,6 +585,26 @@ class OrientedBoxFitter:
         inliers = float(inl.mean() * ok.mean())
         truncated = bool(ok.mean() < 0.999)
         return c, a, max(0.0, min(1.0, ncc)), inliers, truncated
+
+    def _remember_heading(self, tid: int, priors, k: int, a: float) -> None:
+        """Keep a freely aligned angle with the direction of motion at that time (for :meth:`_heading_from_motion`)."""
+        v = np.asarray(priors.velocity_pxps[k], dtype=np.float64) if hasattr(priors, "velocity_pxps") else None
+        if v is not None and np.hypot(*v) >= self.min_turn_speed_pxps:
+            self._free_heading[int(tid)] = (float(a), float(np.arctan2(v[1], v[0])))
+
+    def _heading_from_motion(self, tid: int, priors, k: int, a_pred: float) -> float:
+        """The template angle the motion implies: the last free angle turned as the direction of motion turned since.
+
+        A vehicle that turns while the ground pulls its alignment aside keeps turning
+        with its path (no slip), which the translation-only alignments still follow;
+        without a moving history the predicted angle is kept.
+        """
+        last = self._free_heading.get(int(tid))
+        v = np.asarray(priors.velocity_pxps[k], dtype=np.float64) if hasattr(priors, "velocity_pxps") else None
+        if last is None or v is None or np.hypot(*v) < self.min_turn_speed_pxps:
+            return a_pred
+        a0, v0 = last
+        return a0 + float(np.angle(np.exp(1j * (np.arctan2(v[1], v[0]) - v0))))
 
     def _agrees(self, c, a, c_pred, a_pred, tpl: _Template) -> bool:
         """Whether an alignment stays near the motion prediction (for a partly hidden vehicle)."""

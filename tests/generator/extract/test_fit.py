@@ -245,3 +245,16 @@ def test_alignment_at_a_fixed_heading_moves_only_the_centre():
     assert np.linalg.norm(c - (c_true + [1.3, -0.6])) < 0.6  # the shift was found despite the wrong heading
     free = fitter._align(to_gray(img1), tpl, c_true, a_true + np.deg2rad(1.5), None)
     assert abs(np.rad2deg(free[1] - a_true)) < 0.1  # while the free alignment turns back to the true heading
+
+
+def test_heading_fall_back_turns_with_the_direction_of_motion():
+    from types import SimpleNamespace
+
+    fitter = OrientedBoxFitter(min_turn_speed_pxps=20.0)
+    moving = SimpleNamespace(velocity_pxps=np.array([[100.0, 0.0]]))
+    fitter._remember_heading(7, moving, 0, 0.3)  # template angle 0.3 rad while moving along +u
+    turned = SimpleNamespace(velocity_pxps=np.array([[100.0 * np.cos(0.2), 100.0 * np.sin(0.2)]]))
+    assert fitter._heading_from_motion(7, turned, 0, a_pred=0.3) == pytest.approx(0.5)  # turned 0.2 rad with its path
+    slow = SimpleNamespace(velocity_pxps=np.array([[5.0, 5.0]]))
+    assert fitter._heading_from_motion(7, slow, 0, a_pred=0.31) == 0.31  # too slow to tell: the prediction
+    assert fitter._heading_from_motion(8, turned, 0, a_pred=0.1) == 0.1  # no free heading known
