@@ -184,6 +184,8 @@ def merge_rigid_pieces(
                 continue
             # the leader is the piece with the clearer axis (the longer for its width)
             lead, fol = (ta, tb) if plate.length_px[rows[ta][0]] / plate.width_px[rows[ta][0]] >= plate.length_px[rows[tb][0]] / plate.width_px[rows[tb][0]] else (tb, ta)
+            if any(v[0] == fol for v in joined.values()):
+                continue  # a piece that already holds others leads, it does not follow
             ra, rb = rows[lead], rows[fol]
             common, ia, ib = np.intersect1d(plate.frame[ra], plate.frame[rb], return_indices=True)
             if common.size < min_common:

@@ -527,3 +527,15 @@ def test_pieces_of_one_truck_become_one_track_but_two_vehicles_do_not():
     assert set(side.track_id.tolist()) == {1, 2}
     # too long together for any class
     assert set(merge_rigid_pieces(truck, max_length_px=100.0).track_id.tolist()) == {1, 2}
+
+
+def test_three_pieces_of_one_vehicle_keep_every_row():
+    from truebox.generator.extract.pipeline import merge_rigid_pieces
+
+    # three pieces end to end: the middle one joins the rear one first, then meets a front piece
+    # with a clearer axis than its own, which must not take the middle one away from the rear one
+    parts = _pieces([(1, 0.0, 0.0, 40.0, 30.0, 0.0), (2, -38.0, 0.0, 36.0, 30.0, 0.0), (3, 50.0, 0.0, 60.0, 30.0, 0.0)])
+    out = merge_rigid_pieces(parts, max_length_px=300.0)
+    assert len(out) == 20 * len(set(out.track_id.tolist()))  # one row per frame and track: no piece's rows lost
+    assert out.length_px.max() <= 136.0 + 1e-9
+    assert set(np.round(out.length_px, 6).tolist()) <= {136.0, 76.0, 60.0, 40.0, 36.0}
