@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "levenberg_marquardt",
     "apply_homography",
     "box_corners",
     "wrap_angle",
@@ -164,3 +165,50 @@ def collinear_triples(points: np.ndarray, tol: float = 1e-3) -> bool:
     centred = p - p.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)
     return bool(sv[1] <= tol * max(sv[0], 1e-300))
+
+
+def levenberg_marquardt(
+    fun, p: np.ndarray, *, jacobian=None, iterations: int = 50, rtol: float = 1e-12, step_tol: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimise ``|r(p)|^2`` from ``p`` with Marquardt-damped Gauss-Newton steps.
+
+    Args:
+        fun: ``p -> (r, J)``, the residual vector ``(m,)`` and its Jacobian ``(m, n)``;
+            with ``jacobian`` given, ``p -> r`` only.
+        p: ``(n,)`` start.
+        jacobian: ``(p, r) -> J``, asked for at accepted steps only (e.g. finite differences).
+        iterations: steps tried at most.
+        rtol: a step that lowers the cost by less than this fraction of it ends the search.
+        step_tol: a step whose largest component is below this ends the search.
+    Returns:
+        ``(p, r, J)``: the solution, its residual and the Jacobian there.
+    """
+
+    def evaluate(q: np.ndarray):
+        return fun(q) if jacobian is None else (fun(q), None)
+
+    p = np.asarray(p, dtype=np.float64)
+    r, J = evaluate(p)
+    if J is None:
+        J = jacobian(p, r)
+    cost = float(r @ r)
+    lam = 1e-3
+    for _ in range(iterations):
+        A, g = J.T @ J, J.T @ r
+        try:
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
+        except np.linalg.LinAlgError:
+            break
+        r_new, J_new = evaluate(p + step)
+        cost_new = float(r_new @ r_new)
+        if np.isfinite(cost_new) and cost_new < cost:
+            done = cost - cost_new <= rtol * max(cost, 1e-30) or np.abs(step).max() < step_tol
+            p, r, cost, lam = p + step, r_new, cost_new, max(lam / 10.0, 1e-12)
+            J = J_new if J_new is not None else jacobian(p, r)
+            if done:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e8:
+                break
+    return p, r, J

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from truebox.generator.geometry import _normalising_transform, apply_homography, check_points, fit_homography_dlt
+from truebox.generator.geometry import _normalising_transform, apply_homography, check_points, fit_homography_dlt, levenberg_marquardt
 
 __all__ = ["CorrespondenceError", "HomographyFit", "check_correspondences", "fit_homography", "fit_homography_plain"]
 
@@ -205,26 +205,7 @@ def _refine_lm(
         jz2 = (jv - l21[:, None] * jz1) / l22[:, None]
         return np.concatenate([z1, z2]), np.vstack([jz1, jz2])
 
-    r, J = residual_and_jacobian(h)
-    cost = float(r @ r)
-    lam = 1e-3
-    for _ in range(iterations):
-        JtJ, g = J.T @ J, J.T @ r
-        try:
-            step = np.linalg.solve(JtJ + lam * np.diag(np.diag(JtJ) + 1e-12), -g)
-        except np.linalg.LinAlgError:
-            break
-        r_new, J_new = residual_and_jacobian(h + step)
-        cost_new = float(r_new @ r_new)
-        if np.isfinite(cost_new) and cost_new < cost:
-            done = cost - cost_new <= 1e-14 * max(cost, 1e-30) or np.abs(step).max() < 1e-13
-            h, r, J, cost, lam = h + step, r_new, J_new, cost_new, max(lam / 10.0, 1e-12)
-            if done:
-                break
-        else:
-            lam *= 10.0
-            if lam > 1e8:
-                break
+    h = levenberg_marquardt(residual_and_jacobian, h, iterations=iterations, rtol=1e-14, step_tol=1e-13)[0]
     Hr = np.linalg.inv(Td) @ np.append(h, 1.0).reshape(3, 3) @ Ts
     return Hr / Hr[2, 2] if abs(Hr[2, 2]) > 1e-12 else Hr
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from truebox.generator.geometry import levenberg_marquardt
 from truebox.generator.roadside.lens import LensModel
 
 __all__ = [
@@ -153,13 +154,10 @@ def _project_pose(p: np.ndarray, obj: np.ndarray, lens: LensModel) -> np.ndarray
 
 
 def _levenberg_marquardt(resid, p: np.ndarray, iterations: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Minimise ``|resid(p)|^2`` from ``p`` (forward-difference Jacobian, Marquardt damping).
+    """Minimise ``|resid(p)|^2`` from ``p`` (:func:`levenberg_marquardt` with a forward-difference Jacobian).
 
     Returns ``(p, z, J)``: the solution, its residual vector and the Jacobian there.
     """
-    z = resid(p)
-    cost = float(z @ z)
-    lam = 1e-3
 
     def jacobian(p: np.ndarray, z: np.ndarray) -> np.ndarray:
         J = np.empty((z.size, p.size))
@@ -170,26 +168,7 @@ def _levenberg_marquardt(resid, p: np.ndarray, iterations: int = 30) -> tuple[np
             J[:, k] = (resid(q) - z) / h
         return J
 
-    J = jacobian(p, z)
-    for _ in range(iterations):
-        A, b = J.T @ J, J.T @ z
-        try:
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -b)
-        except np.linalg.LinAlgError:
-            break
-        z_new = resid(p + step)
-        c_new = float(z_new @ z_new)
-        if np.isfinite(c_new) and c_new < cost:
-            done = cost - c_new <= 1e-12 * cost
-            p, z, cost, lam = p + step, z_new, c_new, max(lam / 10, 1e-12)
-            J = jacobian(p, z)
-            if done:
-                break
-        else:
-            lam *= 10
-            if lam > 1e8:
-                break
-    return p, z, J
+    return levenberg_marquardt(resid, p, jacobian=jacobian, iterations=iterations, rtol=1e-12)
 
 
 def _whitening(project, obj: np.ndarray, Jg: np.ndarray, r: float) -> np.ndarray:

@@ -68,3 +68,23 @@ def test_wrap_angle_range() -> None:
     assert np.all(w > -np.pi) and np.all(w <= np.pi)
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
     assert w[1] == np.pi and w[3] == np.pi
+
+
+def test_levenberg_marquardt_fits_a_curve_with_either_jacobian():
+    from truebox.generator.geometry import levenberg_marquardt
+
+    t = np.linspace(0.0, 2.0, 40)
+    y = 3.0 * np.exp(-1.3 * t) + 0.5
+
+    def resid(p):
+        return p[0] * np.exp(-p[1] * t) + p[2] - y
+
+    def both(p):
+        e = np.exp(-p[1] * t)
+        return resid(p), np.stack([e, -p[0] * t * e, np.ones_like(t)], axis=1)
+
+    p, r, J = levenberg_marquardt(both, np.array([1.0, 0.5, 0.0]), iterations=100)
+    assert np.allclose(p, [3.0, 1.3, 0.5], atol=1e-6) and np.abs(r).max() < 1e-8 and J.shape == (40, 3)
+    numeric = lambda p, r: np.stack([(resid(p + d) - r) / 1e-7 for d in np.eye(3) * 1e-7], axis=1)  # noqa: E731
+    q, _, _ = levenberg_marquardt(resid, np.array([1.0, 0.5, 0.0]), jacobian=numeric, iterations=100)
+    assert np.allclose(q, [3.0, 1.3, 0.5], atol=1e-4)
