@@ -19,7 +19,7 @@ import numpy as np
 from truebox.generator.extract.stabilize import valid_mask_for, warp_to_plate
 from truebox.generator.extract.types import Frame, Registration
 
-__all__ = ["BackgroundModel", "local_gain", "neutral_fill", "nearest_fill"]
+__all__ = ["BackgroundModel", "local_gain", "gain_code", "GAIN_CODE_SCALE", "neutral_fill", "nearest_fill"]
 
 
 @dataclass(frozen=True)
@@ -113,6 +113,12 @@ class BackgroundModel:
         return cls(image=image, valid=valid, source="median", n_samples=len(stack))
 
 
+GAIN_CODE_SCALE = 64.0
+""":func:`gain_code` stores ``128 + GAIN_CODE_SCALE * ln(gain)`` (1.6 % a step, gains 0.14 to 7.3)."""
+
+_LOG_PLUS_8 = np.log(np.arange(256, dtype=np.float64) + 8.0).astype(np.float32)
+
+
 def local_gain(
     frame: np.ndarray, background: np.ndarray, valid: np.ndarray, window_px: int, fine_window_px: int | None = None
 ) -> np.ndarray:
@@ -135,20 +141,44 @@ def local_gain(
     Returns:
         ``(h, w, 3)`` float32 gain, so that ``frame / gain`` matches the background's lighting.
     """
-    f = np.asarray(frame, np.float32)
-    b = np.asarray(background, np.float32)
-    if f.shape != b.shape or f.ndim != 3:
-        raise ValueError(f"frame and background: expected equal (h, w, 3) shapes, got {f.shape} and {b.shape}")
-    lr = np.log((f + 8.0) / (b + 8.0))
-    code = np.clip(128.0 + 64.0 * lr, 0, 255).astype(np.uint8)
+    code = gain_code(frame, background, valid, window_px, fine_window_px)
+    return np.exp((code.astype(np.float32) - 128.0) / GAIN_CODE_SCALE)
+
+
+def gain_code(
+    frame: np.ndarray,
+    background: np.ndarray,
+    valid: np.ndarray,
+    window_px: int,
+    fine_window_px: int | None = None,
+) -> np.ndarray:
+    """The median-filtered log illumination ratio of :func:`local_gain`, coded as uint8.
+
+    Args:
+        frame, background, valid, window_px, fine_window_px: as for :func:`local_gain`;
+            with both images uint8 the log ratio comes from a table.
+
+    Returns:
+        ``(h, w, 3)`` uint8 ``128 + 64 ln(gain)``, clipped to 0..255.
+    """
+    frame, background = np.asarray(frame), np.asarray(background)
+    if frame.shape != background.shape or frame.ndim != 3:
+        raise ValueError(f"frame and background: expected equal (h, w, 3) shapes, got {frame.shape} and {background.shape}")
+    if frame.dtype == np.uint8 and background.dtype == np.uint8:
+        lr = cv2.subtract(cv2.LUT(frame, _LOG_PLUS_8), cv2.LUT(background, _LOG_PLUS_8))
+    else:
+        f = np.asarray(frame, np.float32)
+        b = np.asarray(background, np.float32)
+        lr = np.log((f + 8.0) / (b + 8.0))
+    code = np.clip(128.0 + GAIN_CODE_SCALE * lr, 0, 255).astype(np.uint8)
     nearest_fill(code, valid)
     med = _median(code, window_px)
     if fine_window_px:
-        off = np.abs(code.astype(np.int16) - med.astype(np.int16)).max(axis=2) > 10  # > ~15 % off the coarse gain
+        off = cv2.absdiff(code, med).max(axis=2) > 10  # > ~15 % off the coarse gain
         off = cv2.dilate(off.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & valid
         code[off] = med[off]
         med = _median(code, fine_window_px)
-    return np.exp((med.astype(np.float32) - 128.0) / 64.0)
+    return med
 
 
 def neutral_fill(code: np.ndarray, valid: np.ndarray) -> None:

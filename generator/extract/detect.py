@@ -3,7 +3,8 @@
 Per frame, on a downscaled copy of the plate grid (about ``work_px_per_m`` pixels
 per metre; from step 3 on only in padded tiles around the seeded components):
 
-1. the frame's illumination is normalised to the background's (:func:`local_gain`);
+1. the frame's illumination is normalised to the background's (:func:`gain_code`, the
+   coded :func:`local_gain`);
 2. the colour difference (largest channel, two-way 3x3 range distance so that
    resampling blur at paint edges does not count) is thresholded with hysteresis
    at multiples of the local noise level (a median over a window wider than any
@@ -33,12 +34,15 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
-from truebox.generator.extract.background import BackgroundModel, local_gain, neutral_fill
+from truebox.generator.extract.background import GAIN_CODE_SCALE, BackgroundModel, gain_code, neutral_fill
 from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
 from truebox.generator.spec import VehicleClass
 
 __all__ = ["MotionDetector"]
+
+# gain code (see gain_code) -> 1 / gain
+_INV_GAIN = np.exp(-(np.arange(256, dtype=np.float64) - 128.0) / GAIN_CODE_SCALE).astype(np.float32)
 
 
 def _disc(diameter_px: float) -> np.ndarray:
@@ -93,6 +97,8 @@ class MotionDetector:
         min_diff: floor of the seed threshold, grey levels.
         gain_window_m: median window of the illumination normalisation, metres.
         fine_gain_window_m: its second, finer window (vehicles masked out first).
+        gain_px_per_m: resolution of the grid the gain and the noise level are estimated
+            on (the work grid reduced by the nearest integer factor).
         blur_m: Gaussian sigma applied to the background (a single image whose noise
             would otherwise be in every difference), metres.
         blur_frame: blur the frames the same way (keeps compression and sensor noise out;
@@ -131,6 +137,7 @@ class MotionDetector:
         min_diff: float = 14.0,
         gain_window_m: float = 9.0,
         fine_gain_window_m: float = 4.0,
+        gain_px_per_m: float = 2.0,
         blur_m: float = 0.12,
         blur_frame: bool = True,
         core_fraction: float = 0.55,
@@ -186,7 +193,14 @@ class MotionDetector:
         self._ring_px = max(4, int(round(1.5 * work_px_per_m)))
         # margin of a foreground tile: wider than the restoring dilation and the ghost test's ring
         self._tile_pad = max(self._restore.shape[0], 16) + 2
-        self._gain_scale = min(1.0, 2.0 / work_px_per_m)  # gain estimated at about 2 px/m
+        # Gain and noise level live on the work grid reduced by an integer factor, to
+        # about 2 px/m (edge-extended to a multiple of it: exact block means, and the
+        # way back is the same interpolation everywhere).
+        self._gk = max(1, int(round(work_px_per_m / float(gain_px_per_m))))
+        self._gain_scale = 1.0 / self._gk
+        ww, wh = self.work_size
+        self._gpad = ((-wh) % self._gk, (-ww) % self._gk)  # rows, columns added at the bottom / right
+        self._gsize = ((ww + self._gpad[1]) // self._gk, (wh + self._gpad[0]) // self._gk)
         self._gain_window = int(round(gain_window_m * work_px_per_m * self._gain_scale))
         # The plate's own sensor noise would be in every difference: smooth it away.
         self.blur_px = max(1e-3, blur_m * work_px_per_m)
@@ -194,7 +208,7 @@ class MotionDetector:
         self._bg = cv2.GaussianBlur(
             cv2.resize(background.image, self.work_size, interpolation=cv2.INTER_AREA).astype(np.float32), (5, 5), self.blur_px
         )
-        self._fine_window = int(round(fine_gain_window_m * work_px_per_m * min(1.0, 2.0 / work_px_per_m)))
+        self._fine_window = int(round(fine_gain_window_m * work_px_per_m * self._gain_scale))
         self._update_range()
         valid = background.valid.astype(np.uint8)
         if roi is not None:
@@ -277,17 +291,26 @@ class MotionDetector:
 
     # -- steps ---------------------------------------------------------------
 
+    def _to_gain_grid(self, img: np.ndarray, interpolation: int = cv2.INTER_AREA) -> np.ndarray:
+        """A work-grid image on the gain grid: edge-extended to a multiple of the factor, then block means."""
+        if any(self._gpad):
+            img = cv2.copyMakeBorder(img, 0, self._gpad[0], 0, self._gpad[1], cv2.BORDER_REPLICATE)
+        return cv2.resize(img, self._gsize, interpolation=interpolation)
+
+    def _from_gain_grid(self, img: np.ndarray) -> np.ndarray:
+        """A gain-grid image interpolated back onto the work grid (the inverse of :meth:`_to_gain_grid`'s grid)."""
+        ww, wh = self.work_size
+        up = cv2.resize(img, (ww + self._gpad[1], wh + self._gpad[0]), interpolation=cv2.INTER_LINEAR)
+        return up[:wh, :ww] if any(self._gpad) else up
+
     def _normalise(self, f: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """``(h, w, 3)`` uint8 frame of the work grid -> the same under the background's lighting."""
-        gs = self._gain_scale
-        gsize = (max(4, int(round(self.work_size[0] * gs))), max(4, int(round(self.work_size[1] * gs))))
-        fs = cv2.resize(f, gsize, interpolation=cv2.INTER_AREA).astype(np.float32)
+        fs = self._to_gain_grid(f)
         if self._bg_gain is None:
-            self._bg_gain = cv2.resize(self._bg, gsize, interpolation=cv2.INTER_AREA)
-        bs = self._bg_gain
-        vs = cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool)
-        gain = local_gain(fs, bs, vs, self._gain_window, self._fine_window)
-        inv = cv2.resize(1.0 / gain, self.work_size, interpolation=cv2.INTER_LINEAR)
+            self._bg_gain = self._to_gain_grid(self._bg8)
+        vs = self._to_gain_grid(valid.view(np.uint8), cv2.INTER_NEAREST).view(bool)
+        code = gain_code(fs, self._bg_gain, vs, self._gain_window, self._fine_window)
+        inv = self._from_gain_grid(cv2.LUT(code, _INV_GAIN))
         return cv2.multiply(f, inv, dtype=cv2.CV_8U)
 
     def _noise_map(self, diff: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -297,16 +320,14 @@ class MotionDetector:
         ground (grass, gravel) gets a higher threshold than smooth asphalt and a
         vehicle (under half of any window) does not raise its own threshold.
         """
-        gs = self._gain_scale
-        gsize = (max(4, int(round(self.work_size[0] * gs))), max(4, int(round(self.work_size[1] * gs))))
-        small = cv2.resize(diff.astype(np.float32), gsize, interpolation=cv2.INTER_AREA)
+        small = self._to_gain_grid(diff.astype(np.float32))
         code = np.clip(small * 8.0, 0, 255).astype(np.uint8)
-        neutral_fill(code, cv2.resize(valid.astype(np.uint8), gsize, interpolation=cv2.INTER_NEAREST).astype(bool))
+        gsize = self._gsize
+        neutral_fill(code, self._to_gain_grid(valid.view(np.uint8), cv2.INTER_NEAREST).view(bool))
         k = max(3, self._gain_window | 1)
         k = min(k, 255, (min(gsize) // 2) * 2 - 1)
         med = cv2.medianBlur(code, k) if k >= 3 else code
-        sigma = cv2.resize(med.astype(np.float32) / 8.0 * 1.4826, self.work_size, interpolation=cv2.INTER_LINEAR)
-        return sigma
+        return self._from_gain_grid(med.astype(np.float32) * np.float32(1.4826 / 8.0))
 
     def _segment(self, diff: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
         """Foreground as tiles ``(x0, y0, fg, whole)``: uint8 masks of the work grid from ``(x0, y0)``,

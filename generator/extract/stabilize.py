@@ -409,9 +409,16 @@ class _PatchTemplates:
         self.inv_hess = np.zeros((n, 2, 2))
         self.inv_hess[well] = np.stack([np.stack([hyy, -hxy], -1), np.stack([-hxy, hxx], -1)], -2)[well] / det[well, None, None]
         self.well = well
-        g = np.arange(-r, r + 1, dtype=np.float64)
+        g = np.arange(-r, r + 1, dtype=np.float32)
         gu, gv = np.meshgrid(g, g)
-        self.offsets = np.stack([gu.ravel(), gv.ravel()], -1).astype(np.float32)
+        self.offsets = np.stack([gu.ravel(), gv.ravel()], -1)
+        # Rows [1, gx, gy, tn] of every template: one batched product with a sampled
+        # patch gives all the sums an iteration needs (its mean, the two gradient
+        # projections, the correlation), with no per-pixel temporaries.
+        self.basis = np.ascontiguousarray(np.stack([np.ones_like(self.gx), self.gx, self.gy, self.tn], 1))
+        self.basis_sums = self.basis.sum(axis=2, dtype=np.float64)  # (n, 4): [N, sum gx, sum gy, sum tn]
+        self.tn_sq = (self.tn.astype(np.float64) ** 2).mean(1)
+        self._gt = np.stack([(self.gx * self.tn).sum(1, dtype=np.float64), (self.gy * self.tn).sum(1, dtype=np.float64)], -1)
 
     @staticmethod
     def _sample(gray: np.ndarray, base_x: np.ndarray, base_y: np.ndarray, jac: np.ndarray, shift: np.ndarray) -> np.ndarray:
@@ -420,12 +427,19 @@ class _PatchTemplates:
         sy = jac[:, 1, 0] * shift[:, 0] + jac[:, 1, 1] * shift[:, 1]
         return cv2.remap(gray, base_x + sx[:, None], base_y + sy[:, None], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
 
-    def track(self, gray: np.ndarray, H_plate_from_frame: np.ndarray, sel: np.ndarray, min_ncc: float, iters: int = 8):
-        """Matched pairs ``(frame_px (m, 2), plate_px (m, 2))`` for the usable corners of a grey frame."""
+    def track(self, gray: np.ndarray, H_plate_from_frame: np.ndarray, sel: np.ndarray, min_ncc: float, iters: int = 8, tol_px: float = 0.02):
+        """Matched pairs ``(frame_px (m, 2), plate_px (m, 2))`` for the usable corners of a grey frame.
+
+        Each iteration solves, per patch, the Gauss-Newton step of the sum of squared
+        differences between the frame patch normalised to zero mean and unit variance
+        and the template. With ``p`` the sampled patch (``N`` pixels), ``m`` its mean and
+        ``s`` its standard deviation, every sum it needs is a dot product of ``p`` with a
+        fixed row of the template: ``sum g (p - m) / s - sum g t`` for the gradients
+        ``g`` and ``NCC = (t . p - m sum t) / (N s)``.
+        """
         keep = sel[: self.points.shape[0]] & self.well
         idx = np.flatnonzero(keep)
         p = self.points[idx]
-        tn, gx, gy, ih = self.tn[idx], self.gx[idx], self.gy[idx], self.inv_hess[idx]
         Hinv = np.linalg.inv(H_plate_from_frame)
         h, w = gray.shape[:2]
         # Local affine of plate -> frame at every corner (patches are small, the
@@ -435,27 +449,41 @@ class _PatchTemplates:
         jac = np.stack([apply_homography(Hinv, p + [eps, 0.0]) - c, apply_homography(Hinv, p + [0.0, eps]) - c], -1) / eps
         reach = np.abs(jac).sum(2).max(1) * (self.radius + 2)
         inside = (c[:, 0] - reach >= 0) & (c[:, 1] - reach >= 0) & (c[:, 0] + reach <= w - 1) & (c[:, 1] + reach <= h - 1)
-        c, jac, p, tn, gx, gy, ih = (x[inside] for x in (c, jac, p, tn, gx, gy, ih))
+        idx, c, jac, p = idx[inside], c[inside], jac[inside], p[inside]
+        basis, sums, tsq, gt, ih = self.basis[idx], self.basis_sums[idx], self.tn_sq[idx], self._gt[idx], self.inv_hess[idx]
+        npx = float(basis.shape[2])
         jac32 = jac.astype(np.float32)
         g = self.offsets
-        base_x = (c[:, 0, None] + jac[:, 0, 0, None] * g[None, :, 0] + jac[:, 0, 1, None] * g[None, :, 1]).astype(np.float32)
-        base_y = (c[:, 1, None] + jac[:, 1, 0, None] * g[None, :, 0] + jac[:, 1, 1, None] * g[None, :, 1]).astype(np.float32)
+        c32 = c.astype(np.float32)
+        base_x = c32[:, 0, None] + jac32[:, 0, 0, None] * g[None, :, 0] + jac32[:, 0, 1, None] * g[None, :, 1]
+        base_y = c32[:, 1, None] + jac32[:, 1, 0, None] * g[None, :, 0] + jac32[:, 1, 1, None] * g[None, :, 1]
         d = np.zeros(p.shape, np.float32)
-        ncc = np.full(p.shape[0], -1.0, np.float32)
-        active = np.ones(p.shape[0], bool)
+        ncc = np.full(p.shape[0], -1.0)
+        # The patches still moving, as compact arrays: rebuilt only when enough have
+        # converged that indexing costs less than carrying them.
+        pos = np.arange(p.shape[0])
+        work = [base_x, base_y, jac32, basis, sums, tsq, gt, ih]
+        dw = d.copy()
         for _ in range(iters):
-            a = np.flatnonzero(active)
-            if a.size == 0:
+            if pos.size == 0:
                 break
-            patch = self._sample(gray, base_x[a], base_y[a], jac32[a], d[a])
-            m = patch.mean(1, keepdims=True)
-            sd = patch.std(1, keepdims=True) + 1e-6
-            e = (patch - m) / sd - tn[a]
-            ncc[a] = 1.0 - 0.5 * (e * e).mean(1)
-            b = np.stack([(gx[a] * e).sum(1), (gy[a] * e).sum(1)], -1)
-            step = np.einsum("nij,nj->ni", ih[a], b).astype(np.float32)
-            d[a] -= step
-            active[a] = np.abs(step).max(1) > 0.02
+            bx, by, jw, bw, sw, tw, gw, hw = work
+            patch = self._sample(gray, bx, by, jw, dw)
+            dots = np.matmul(bw, patch[:, :, None])[:, :, 0].astype(np.float64)  # (m, 4): sum p, gx.p, gy.p, t.p
+            sq = np.einsum("nj,nj->n", patch, patch, dtype=np.float64)
+            mean = dots[:, 0] / npx
+            var = np.maximum(sq / npx - mean * mean, 0.0)
+            sd = np.sqrt(var) + 1e-6
+            b = (dots[:, 1:3] - mean[:, None] * sw[:, 1:3]) / sd[:, None] - gw
+            corr = (dots[:, 3] - mean * sw[:, 3]) / (npx * sd)
+            ncc[pos] = 1.0 - 0.5 * (var / (sd * sd) - 2.0 * corr + tw)
+            step = np.einsum("nij,nj->ni", hw, b).astype(np.float32)
+            dw -= step
+            d[pos] = dw
+            moving = np.abs(step).max(1) > tol_px
+            if not moving.all():
+                pos, dw = pos[moving], dw[moving]
+                work = [x[moving] for x in work]
         good = (ncc >= min_ncc) & (np.abs(d).max(1) < self.radius) & np.isfinite(d).all(1)
         return apply_homography(Hinv, p[good] + d[good]), p[good]
 

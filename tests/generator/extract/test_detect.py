@@ -77,7 +77,7 @@ def test_two_vehicles_side_by_side_stay_two():
     _car(frame, (400, 223), 4.5, 1.8, 0, (70, 70, 160))  # 0.5 m gap
     blobs = _detector(plate).detect(_noisy(frame, np.random.default_rng(2)), 0, 0.0)
     assert len(blobs) == 2
-    c = _centres(blobs)
+    c = sorted(_centres(blobs), key=lambda uv: uv[1])  # top to bottom (their u differ by sub-pixel noise)
     assert abs(c[0][1] - 200) <= 3 and abs(c[1][1] - 223) <= 3
 
 
