@@ -19,7 +19,7 @@ import numpy as np
 from truebox.generator.extract.stabilize import valid_mask_for, warp_to_plate
 from truebox.generator.extract.types import Frame, Registration
 
-__all__ = ["BackgroundModel", "local_gain", "gain_code", "GAIN_CODE_SCALE", "neutral_fill", "nearest_fill"]
+__all__ = ["BackgroundModel", "local_gain", "gain_code", "ratio_code", "GAIN_CODE_SCALE", "neutral_fill", "nearest_fill"]
 
 
 @dataclass(frozen=True)
@@ -161,16 +161,7 @@ def gain_code(
     Returns:
         ``(h, w, 3)`` uint8 ``128 + 64 ln(gain)``, clipped to 0..255.
     """
-    frame, background = np.asarray(frame), np.asarray(background)
-    if frame.shape != background.shape or frame.ndim != 3:
-        raise ValueError(f"frame and background: expected equal (h, w, 3) shapes, got {frame.shape} and {background.shape}")
-    if frame.dtype == np.uint8 and background.dtype == np.uint8:
-        lr = cv2.subtract(cv2.LUT(frame, _LOG_PLUS_8), cv2.LUT(background, _LOG_PLUS_8))
-    else:
-        f = np.asarray(frame, np.float32)
-        b = np.asarray(background, np.float32)
-        lr = np.log((f + 8.0) / (b + 8.0))
-    code = np.clip(128.0 + GAIN_CODE_SCALE * lr, 0, 255).astype(np.uint8)
+    code = ratio_code(frame, background)
     nearest_fill(code, valid)
     med = _median(code, window_px)
     if fine_window_px:
@@ -179,6 +170,21 @@ def gain_code(
         code[off] = med[off]
         med = _median(code, fine_window_px)
     return med
+
+
+def ratio_code(frame: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """``(h, w, 3)`` uint8 ``128 + 64 ln((frame + 8) / (background + 8))`` per pixel, unfiltered.
+
+    Both ``(h, w, 3)``, uint8 (the log comes from a table) or float.
+    """
+    frame, background = np.asarray(frame), np.asarray(background)
+    if frame.shape != background.shape or frame.ndim != 3:
+        raise ValueError(f"frame and background: expected equal (h, w, 3) shapes, got {frame.shape} and {background.shape}")
+    if frame.dtype == np.uint8 and background.dtype == np.uint8:
+        lr = cv2.subtract(cv2.LUT(frame, _LOG_PLUS_8), cv2.LUT(background, _LOG_PLUS_8))
+    else:
+        lr = np.log((np.asarray(frame, np.float32) + 8.0) / (np.asarray(background, np.float32) + 8.0))
+    return np.clip(128.0 + GAIN_CODE_SCALE * lr, 0, 255).astype(np.uint8)
 
 
 def neutral_fill(code: np.ndarray, valid: np.ndarray) -> None:

@@ -34,7 +34,7 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
-from truebox.generator.extract.background import GAIN_CODE_SCALE, BackgroundModel, gain_code, neutral_fill
+from truebox.generator.extract.background import GAIN_CODE_SCALE, BackgroundModel, gain_code, neutral_fill, ratio_code
 from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
 from truebox.generator.spec import VehicleClass
@@ -99,6 +99,9 @@ class MotionDetector:
         fine_gain_window_m: its second, finer window (vehicles masked out first).
         gain_px_per_m: resolution of the grid the gain and the noise level are estimated
             on (the work grid reduced by the nearest integer factor).
+        light_every: the gain and the noise level are estimated afresh every this many
+            frames (consecutive indices; 1: every frame); in between, the last gain is
+            shifted by the frame's median log ratio (exposure) and the thresholds kept.
         blur_m: Gaussian sigma applied to the background (a single image whose noise
             would otherwise be in every difference), metres.
         blur_frame: blur the frames the same way (keeps compression and sensor noise out;
@@ -138,6 +141,7 @@ class MotionDetector:
         gain_window_m: float = 9.0,
         fine_gain_window_m: float = 4.0,
         gain_px_per_m: float = 2.0,
+        light_every: int = 3,
         blur_m: float = 0.12,
         blur_frame: bool = True,
         core_fraction: float = 0.55,
@@ -162,6 +166,12 @@ class MotionDetector:
         if not np.isfinite(mpp) or mpp <= 0:
             raise ValueError(f"ground map: metres per pixel at the plate centre is {mpp}; check ground.control_points")
         self.plate_m_per_px = mpp
+        # The ground scale over the plate on a 64-cell grid, interpolated per blob
+        # (smooth for any homography; one ground-map call per blob cost more than the blob).
+        self._mpp_step = (wp / 64.0, hp / 64.0)
+        gu, gv = np.meshgrid(np.arange(65) * self._mpp_step[0], np.arange(65) * self._mpp_step[1])
+        grid = ground_map.metres_per_pixel(np.stack([gu.ravel(), gv.ravel()], 1)).reshape(65, 65)
+        self._mpp_grid = grid if np.isfinite(grid).all() else None  # None: ask the ground map per blob
         self.scale = min(1.0, work_px_per_m * mpp)
         self.work_size = (max(8, int(round(wp * self.scale))), max(8, int(round(hp * self.scale))))
         self._sx = self.work_size[0] / wp
@@ -178,6 +188,9 @@ class MotionDetector:
         self.size_fraction = float(size_fraction)
         self.ghost_ratio = float(ghost_ratio)
         self.ghost_frames = int(ghost_frames)
+        if int(light_every) < 1:
+            raise ValueError(f"light_every: expected an integer >= 1, got {light_every!r}")
+        self.light_every = int(light_every)
         self.min_aspect = float(min_aspect)
         self.require_core = bool(require_core)
         self.ground_ncc = None if ground_ncc is None else float(ground_ncc)
@@ -267,7 +280,11 @@ class MotionDetector:
             return Blobs.empty(index, time_s)
         # uint8 from here on: the differences below are saturating subtractions
         # (the negative side is 0, as wanted) at a quarter of float's memory traffic
-        fn = self._normalise(f, valid)
+        # The lighting (gain) and the noise level are re-estimated every few frames;
+        # in between the last estimate is reused, moved by the frame's global shift
+        # of the log ratio (exposure changes from one frame to the next).
+        refresh = not (self._light is not None and 0 < index - self._light[0] < self.light_every)
+        fn = self._normalise(f, valid, index if refresh else None)
         bg = self._bg8
         # Two-way neighbourhood distance: the frame against the range of the background
         # in a 3x3 neighbourhood and the background against the frame's. Resampling
@@ -279,11 +296,14 @@ class MotionDetector:
         over = cv2.max(over, cv2.max(cv2.subtract(bg, cv2.dilate(fn, k3)), cv2.subtract(cv2.erode(fn, k3), bg)))
         c0, c1, c2 = cv2.split(over)
         diff = cv2.bitwise_and(cv2.max(cv2.max(c0, c1), c2), valid.view(np.uint8) * np.uint8(255))
-        hi = np.maximum(self.k_sigma * self._noise_map(diff, valid), self.min_diff)
-        lo = self.low_ratio * hi
-        # diff is integral: diff > t  <=>  diff > floor(t)
-        hi8 = np.clip(np.floor(hi), 0, 255).astype(np.uint8)
-        lo8 = np.clip(np.floor(lo), 0, 255).astype(np.uint8)
+        if refresh or self._thresholds is None:
+            hi = np.maximum(self.k_sigma * self._noise_map(diff, valid), self.min_diff)
+            lo = self.low_ratio * hi
+            # diff is integral: diff > t  <=>  diff > floor(t)
+            hi8 = np.clip(np.floor(hi), 0, 255).astype(np.uint8)
+            lo8 = np.clip(np.floor(lo), 0, 255).astype(np.uint8)
+            self._thresholds = (hi8, lo8, lo)
+        hi8, lo8, lo = self._thresholds
         tiles = self._segment(diff, hi8, lo8)
         self._valid_now = valid
         blobs = self._measure(tiles, fn, bg, valid, lo, index, time_s)
@@ -303,14 +323,32 @@ class MotionDetector:
         up = cv2.resize(img, (ww + self._gpad[1], wh + self._gpad[0]), interpolation=cv2.INTER_LINEAR)
         return up[:wh, :ww] if any(self._gpad) else up
 
-    def _normalise(self, f: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """``(h, w, 3)`` uint8 frame of the work grid -> the same under the background's lighting."""
-        fs = self._to_gain_grid(f)
-        if self._bg_gain is None:
-            self._bg_gain = self._to_gain_grid(self._bg8)
-        vs = self._to_gain_grid(valid.view(np.uint8), cv2.INTER_NEAREST).view(bool)
-        code = gain_code(fs, self._bg_gain, vs, self._gain_window, self._fine_window)
-        inv = self._from_gain_grid(cv2.LUT(code, _INV_GAIN))
+    def _normalise(self, f: np.ndarray, valid: np.ndarray, refresh_index: int | None) -> np.ndarray:
+        """``(h, w, 3)`` uint8 frame of the work grid -> the same under the background's lighting.
+
+        With ``refresh_index`` the gain is estimated afresh (and remembered as that
+        frame's); without, the remembered gain is shifted by the median difference
+        of this frame's log ratio from it, per channel.
+        """
+        if refresh_index is not None or self._light is None:
+            if self._bg_gain is None:
+                self._bg_gain = self._to_gain_grid(self._bg8)
+            vs = self._to_gain_grid(valid.view(np.uint8), cv2.INTER_NEAREST).view(bool)
+            code = gain_code(self._to_gain_grid(f), self._bg_gain, vs, self._gain_window, self._fine_window)
+            inv = self._from_gain_grid(cv2.LUT(code, _INV_GAIN))
+            self._light = (int(refresh_index or 0), code, inv)
+        else:
+            _, code, inv = self._light
+            # the frame's log ratio at the centres of every other gain-grid cell, against the remembered gain
+            k = self._gk
+            fs, bs, vs = f[k // 2 :: 2 * k, k // 2 :: 2 * k], self._bg8[k // 2 :: 2 * k, k // 2 :: 2 * k], valid[k // 2 :: 2 * k, k // 2 :: 2 * k]
+            last = code[::2, ::2]
+            h, w = min(fs.shape[0], last.shape[0]), min(fs.shape[1], last.shape[1])
+            vs = vs[:h, :w]
+            d = ratio_code(fs[:h, :w], bs[:h, :w])[vs].astype(np.int16) - last[:h, :w][vs].astype(np.int16)  # (n, 3)
+            shift = np.round(np.median(d, axis=0)).astype(np.int16) if d.shape[0] else np.zeros(3, np.int16)
+            if shift.any():
+                inv = self._from_gain_grid(cv2.LUT(np.clip(code.astype(np.int16) + shift, 0, 255).astype(np.uint8), _INV_GAIN))
         return cv2.multiply(f, inv, dtype=cv2.CV_8U)
 
     def _noise_map(self, diff: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -460,7 +498,7 @@ class MotionDetector:
                 x, y = xl + tx, yl + ty
                 crop = lab[yl : yl + h, xl : xl + w] == i
                 cu, cv = (cents[i][0] + tx + 0.5) / sx - 0.5, (cents[i][1] + ty + 0.5) / sy - 0.5  # pixel centres
-                mpp = float(self.ground_map.metres_per_pixel(np.array([[cu, cv]]))[0])
+                mpp = self._mpp_at(cu, cv)
                 mpp_w = mpp / self.scale  # metres per working pixel
                 area_m2 = area * mpp_w * mpp_w
                 ys, xs = np.nonzero(crop)
@@ -527,6 +565,17 @@ class MotionDetector:
             touches_edge=np.asarray(edges, bool),
             centroid_px=np.asarray(centroids, np.float64),
         )
+
+    def _mpp_at(self, u: float, v: float) -> float:
+        """Metres per plate pixel at plate point ``(u, v)``, bilinear on the precomputed grid."""
+        if self._mpp_grid is None:
+            return float(self.ground_map.metres_per_pixel(np.array([[u, v]]))[0])
+        fu = min(max(u / self._mpp_step[0], 0.0), 64.0 - 1e-9)
+        fv = min(max(v / self._mpp_step[1], 0.0), 64.0 - 1e-9)
+        i, j = int(fv), int(fu)
+        a, b = fv - i, fu - j
+        g = self._mpp_grid
+        return float((1 - a) * ((1 - b) * g[i, j] + b * g[i, j + 1]) + a * ((1 - b) * g[i + 1, j] + b * g[i + 1, j + 1]))
 
     def _verdict_age(self, box: tuple[int, int, int, int], min_iou: float = 0.7, max_age: int = 8) -> int | None:
         """Frames for which a blob in nearly this work box has passed the ground and ghost tests (None: test it)."""
@@ -667,6 +716,8 @@ class MotionDetector:
 
     def _update_range(self) -> None:
         self._bg_gain = None
+        self._light: tuple[int, np.ndarray, np.ndarray] | None = None  # (frame, gain code on the gain grid, 1 / gain on the work grid) last estimated
+        self._thresholds: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         k = np.ones((3, 3), np.uint8)
         self._bg8 = np.clip(self._bg + 0.5, 0, 255).astype(np.uint8)
         self._bg_min = cv2.erode(self._bg8, k)

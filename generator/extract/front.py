@@ -240,6 +240,18 @@ def _warp_to_work(frame: Frame, reg: Registration, det: MotionDetector) -> tuple
     return work, valid.astype(bool)
 
 
+def _register_and_detect(frame: Frame, stab: Stabilizer, det: MotionDetector, moving: np.ndarray | None) -> tuple[Registration, Blobs | None]:
+    """One frame's registration and, when it registered, its blobs (None otherwise)."""
+    k = stab.refine_downscale
+    # the stabiliser works on luma (planar frames hand theirs over as decoded)
+    reduced = None if k == 1 else area_reduce(frame.image, k)
+    reg = stab.estimate(frame, moving, reduced=reduced)
+    if not reg.ok:
+        return reg, None
+    work_image, work_valid = _warp_to_work(frame, reg, det)
+    return reg, det.detect(work_image, frame.index, frame.time_s, work_valid)
+
+
 def _check_bad(bad: list[tuple[int, float, str]], limit: float, video: Path, seen: int) -> None:
     if len(bad) > limit:
         shown = ", ".join(f"{i} ({t:.2f} s: {r})" for i, t, r in bad[:5])
@@ -288,6 +300,7 @@ def iter_detections(
     stabilizer_options: dict[str, Any] | None = None,
     detector_options: dict[str, Any] | None = None,
     background: BackgroundModel | None = None,
+    opencv_threads: int | None = 1,
 ) -> DetectionStream:
     """Stream registered, detected frames of a capture.
 
@@ -301,6 +314,10 @@ def iter_detections(
         progress: show a progress bar (tqdm) on stderr.
         stabilizer_options, detector_options: keyword settings of the stages.
         background: use this background instead of the spec's.
+        opencv_threads: OpenCV's thread count while a frame is registered and detected
+            (restored before the frame is handed on). 1 by default: the decoder's threads
+            already keep the other cores busy, and OpenCV's own splitting of every call
+            then costs a quarter more CPU for the same work. None leaves OpenCV's setting.
 
     Returns:
         A :class:`DetectionStream` yielding one :class:`Detected` per decoded frame, in
@@ -328,10 +345,31 @@ def iter_detections(
     det = MotionDetector(background, spec.ground.ground_map(), spec.vehicles.classes, roi=spec.drone.roi, **(detector_options or {}))
     grow = int(np.ceil(0.5 / det.plate_m_per_px))  # half a metre around each blob, plate pixels
     bad: list[tuple[int, float, str]] = []
-    return DetectionStream(src, _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress), bad)
+    if opencv_threads is not None and int(opencv_threads) < 1:
+        raise ValueError(f"opencv_threads: expected None or an integer >= 1, got {opencv_threads!r}")
+    stages = _OpenCVThreads(opencv_threads)
+    return DetectionStream(src, _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress, stages), bad)
 
 
-def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -> Iterator[Detected]:
+class _OpenCVThreads:
+    """Context manager: OpenCV's thread count set to ``n`` inside, the previous one restored on exit (None: untouched)."""
+
+    def __init__(self, n: int | None):
+        self.n = None if n is None else int(n)
+        self._old: int | None = None
+
+    def __enter__(self) -> None:
+        if self.n is not None:
+            self._old = cv2.getNumThreads()
+            cv2.setNumThreads(self.n)
+
+    def __exit__(self, *exc) -> None:
+        if self._old is not None:
+            cv2.setNumThreads(self._old)
+            self._old = None
+
+
+def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress, stages) -> Iterator[Detected]:
     video = src.path
     expected = src.expected_frames()
     seen = 0
@@ -343,10 +381,8 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
         frames = tqdm(frames, total=expected, unit="frame", desc=f"detect {video.name}", leave=False)
     for frame in frames:
         seen += 1
-        k = stab.refine_downscale
-        # the stabiliser works on luma (planar frames hand theirs over as decoded)
-        reduced = None if k == 1 else area_reduce(frame.image, k)
-        reg = stab.estimate(frame, moving, reduced=reduced)
+        with stages:
+            reg, blobs = _register_and_detect(frame, stab, det, moving)
         if not reg.ok:
             bad.append((frame.index, frame.time_s, reg.reason))
             if expected:
@@ -354,8 +390,6 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress) -
             moving = None
             yield Detected(frame, reg, Blobs.empty(frame.index, frame.time_s), plate_size)
             continue
-        work_image, work_valid = _warp_to_work(frame, reg, det)
-        blobs = det.detect(work_image, frame.index, frame.time_s, work_valid)
         moving = _moving_mask(blobs, det, grow)
         yield Detected(frame, reg, blobs, plate_size)
     _check_bad(bad, max_bad_fraction * max(seen, 1), video, seen)

@@ -99,6 +99,9 @@ class Stabilizer:
         window_px: side of the square patch matched around each corner, plate pixels.
         min_ncc: a corner whose patch correlates less than this after matching is dropped.
         refine_passes: re-sample and re-fit rounds of the KLT refinement.
+        match_iters: most Lucas-Kanade iterations of a corner's match in one round.
+        match_tol_px: a corner's match stops once its step is below this, plate pixels (0.02
+            instead of 0.05 cost a fifth more time for the same registration on 4K captures).
         refine_downscale: integer reduction of plate and frame for the KLT refinement
             (default 1: full resolution; 2 is faster and less accurate).
         use_prior: start from the previous frame's homography when it was good.
@@ -122,6 +125,8 @@ class Stabilizer:
         window_px: int = 19,
         min_ncc: float = 0.7,
         refine_passes: int = 3,
+        match_iters: int = 8,
+        match_tol_px: float = 0.05,
         refine_downscale: int | None = None,
     ):
         if refine not in REFINES:
@@ -169,6 +174,8 @@ class Stabilizer:
         self._T_k = np.array([[1.0 / k, 0, -(k - 1) / (2.0 * k)], [0, 1.0 / k, -(k - 1) / (2.0 * k)], [0, 0, 1.0]])
         self.min_ncc = float(min_ncc)
         self.refine_passes = int(refine_passes)
+        self.match_iters = int(match_iters)
+        self.match_tol_px = float(match_tol_px)
         if refine == "ecc":
             self._ecc_plate = cv2.resize(self.plate_gray, None, fx=ecc_scale, fy=ecc_scale, interpolation=cv2.INTER_AREA)
             self._ecc_mask = None if roi_full is None else cv2.resize(roi_full, (self._ecc_plate.shape[1], self._ecc_plate.shape[0]), interpolation=cv2.INTER_NEAREST)
@@ -305,7 +312,7 @@ class Stabilizer:
         T, Ti = self._T_k, np.linalg.inv(self._T_k)
         H = H0
         for _ in range(self.refine_passes):
-            src, dst = self._templates.track(gray, T @ H @ Ti, sel, self.min_ncc)
+            src, dst = self._templates.track(gray, T @ H @ Ti, sel, self.min_ncc, self.match_iters, self.match_tol_px)
             src, dst = apply_homography(Ti, src), apply_homography(Ti, dst)  # back to full-resolution pixels
             if src.shape[0] < self.min_inliers:
                 return Registration(H0, int(src.shape[0]), float("nan"), False, f"only {src.shape[0]} plate corners found in the frame")
