@@ -181,18 +181,9 @@ def _decode_fps(video: Path, fps: float | None, max_frames: int, planes: bool) -
     return n / (time.perf_counter() - t0)
 
 
-def throughput(spec_path: Path, max_frames: int) -> tuple[float, float, float]:
-    """Frames per second of decode only, of decode to BGR and of decode + stabilise + detect, same file, same run.
-
-    Decode only is the decoder's own planes with no colour conversion (what the
-    front half reads), the strictest baseline; decoding to BGR is printed beside it.
-    """
+def _front_fps(spec, max_frames: int) -> float:
     from truebox.generator.extract.front import iter_detections
-    from truebox.generator.spec import load_spec
 
-    spec = load_spec(spec_path)
-    dec = _decode_fps(spec.drone.video, spec.fps, max_frames, planes=True)
-    dec_bgr = _decode_fps(spec.drone.video, spec.fps, max_frames, planes=False)
     stream = iter_detections(spec, progress=False)
     first = next(stream)  # set-up (plate features, first full registration) is not throughput
     del first
@@ -203,8 +194,84 @@ def throughput(spec_path: Path, max_frames: int) -> tuple[float, float, float]:
         if n >= max_frames - 1:
             break
     stream.close()
-    full = n / (time.perf_counter() - t0)
-    return dec, dec_bgr, full
+    return n / (time.perf_counter() - t0)
+
+
+def throughput(spec_path: Path, max_frames: int, repeats: int = 1) -> list[tuple[float, float, float]]:
+    """Frames per second of decode only, of decode to BGR and of decode + stabilise + detect, same file, same run.
+
+    Decode only is the decoder's own planes with no colour conversion (what the
+    front half reads), the strictest baseline; decoding to BGR is printed beside it.
+    Both use the decoder's default threads. Each round times the front half between
+    two decode-only runs and takes their mean as its baseline, so that a load from
+    other processes that rises or falls during the round weighs on both sides alike;
+    ``repeats`` rounds are taken.
+    """
+    from truebox.generator.spec import load_spec
+
+    spec = load_spec(spec_path)
+    rounds = []
+    for _ in range(max(1, repeats)):
+        dec_bgr = _decode_fps(spec.drone.video, spec.fps, max_frames, planes=False)
+        before = _decode_fps(spec.drone.video, spec.fps, max_frames, planes=True)
+        full = _front_fps(spec, max_frames)
+        after = _decode_fps(spec.drone.video, spec.fps, max_frames, planes=True)
+        rounds.append(((before + after) / 2.0, dec_bgr, full))
+    return rounds
+
+
+def stage_cpu(spec_path: Path, max_frames: int) -> dict[str, float]:
+    """CPU milliseconds a frame (all threads of the process) of each front-half stage, frames decoded beforehand.
+
+    Stages as the stream runs them (OpenCV single-threaded): ``decode`` (planes, the
+    decoder's default threads), ``stabilise``, ``warp`` (to the detector's grid) and
+    ``detect``. The first frame (set-up) is left out.
+    """
+    import resource
+
+    import cv2
+
+    from truebox.generator.extract import front
+    from truebox.generator.extract.frames import FrameSource
+    from truebox.generator.spec import load_spec
+
+    def cpu() -> float:
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
+    spec = load_spec(spec_path)
+    c0 = cpu()
+    frames = []
+    for f in FrameSource(spec.drone.video, fps=spec.fps, planes=True):
+        frames.append(f)
+        if len(frames) >= max_frames:
+            break
+    out = {"decode": (cpu() - c0) / len(frames), "stabilise": 0.0, "warp": 0.0, "detect": 0.0}
+    background = front.BackgroundModel.from_plate(front.load_plate(spec.drone.background))
+    stab = front.Stabilizer(background.image, roi=spec.drone.roi)
+    det = front.MotionDetector(background, spec.ground.ground_map(), spec.vehicles.classes, roi=spec.drone.roi)
+    grow = int(np.ceil(0.5 / det.plate_m_per_px))
+    moving = None
+    old = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        for i, f in enumerate(frames):
+            a = cpu()
+            reg = stab.estimate(f, moving)
+            b = cpu()
+            work, valid = front._warp_to_work(f, reg, det)
+            c = cpu()
+            blobs = det.detect(work, f.index, f.time_s, valid)
+            d = cpu()
+            moving = front._moving_mask(blobs, det, grow)
+            if i:
+                out["stabilise"] += b - a
+                out["warp"] += c - b
+                out["detect"] += d - c
+    finally:
+        cv2.setNumThreads(old)
+    n = max(1, len(frames) - 1)
+    return {k: 1e3 * (v if k == "decode" else v / n) for k, v in out.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -217,6 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--replay", default="all", help="'all', 'none' or comma-separated VCI-DUT clips")
     ap.add_argument("--replay-seconds", type=float, default=2.0)
     ap.add_argument("--speed-frames", type=int, default=120)
+    ap.add_argument("--speed-repeats", type=int, default=3, help="rounds of decode-only / front-half timing, taken in turn")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
 
@@ -259,11 +327,17 @@ def main(argv: list[str] | None = None) -> int:
     print("targets: reg_rms_px <= 0.1, recall >= 0.995, precision >= 0.995")
     if runs:
         name, spec = runs[0]
-        dec, dec_bgr, full = throughput(Path(spec), args.speed_frames)
-        print(
-            f"throughput on {name} ({size[0]}x{size[1]} H.264): decode only {dec:.1f} fps (to BGR {dec_bgr:.1f} fps), "
-            f"decode+stabilise+detect {full:.1f} fps, ratio {full / dec:.3f} (target >= 0.9; {full / dec_bgr:.3f} of the BGR decode)"
-        )
+        cpu = stage_cpu(Path(spec), min(args.speed_frames, 40))
+        print(f"CPU ms a frame on {name}: " + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()))
+        rounds = throughput(Path(spec), args.speed_frames, args.speed_repeats)
+        for dec, dec_bgr, full in rounds:
+            print(
+                f"throughput on {name} ({size[0]}x{size[1]} H.264): decode only {dec:.1f} fps (to BGR {dec_bgr:.1f} fps), "
+                f"decode+stabilise+detect {full:.1f} fps, ratio {full / dec:.3f} ({full / dec_bgr:.3f} of the BGR decode)"
+            )
+        ratios = sorted(full / dec for dec, _, full in rounds)
+        best = max(r[2] for r in rounds) / max(r[0] for r in rounds)
+        print(f"ratio over {len(rounds)} rounds: median {float(np.median(ratios)):.3f}, best front half / best decode {best:.3f} (target >= 0.9)")
     return 0
 
 
