@@ -151,6 +151,7 @@ class _Template:
         self.flipped = False
         self.angle: float | None = None  # plate angle of the template's x axis at its last confident frame
         self.turned = 0.0  # how far (radians) the template turned over its confident frames
+        self.heading_sum = 0j  # sum of exp(i * plate angle) over the frames in the coverage map
         self._build()
 
     def _build(self) -> None:
@@ -187,6 +188,7 @@ class _Template:
         self.flipped = not self.flipped
         if self.angle is not None:
             self.angle += np.pi
+        self.heading_sum = -self.heading_sum
         self._build()
 
     def affine(self, center: np.ndarray, angle: float) -> np.ndarray:
@@ -695,6 +697,7 @@ class OrientedBoxFitter:
         fg, cand, ratio = self._foreground_in(blobs, bi, A, (tpl.h, tpl.w), gray, bg)
         tpl.fg_sum += fg
         tpl.fg_count += 1
+        tpl.heading_sum += np.exp(1j * a)
         if bg is not None:
             flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
             im = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
@@ -730,9 +733,10 @@ class OrientedBoxFitter:
             shadow = None
         sides = (True, True, True, True)
         sun = self.shadow_direction()
-        if shadow is not None and sun is not None and tpl.angle is not None:
+        if shadow is not None and sun is not None and tpl.heading_sum != 0:
             # the capture's one sun: a shadow can only lie on the sides facing away from it
-            ca, sa = np.cos(tpl.angle), np.sin(tpl.angle)
+            # (in the template's mean heading over the frames of its map: a vehicle may turn)
+            ca, sa = np.cos(np.angle(tpl.heading_sum)), np.sin(np.angle(tpl.heading_sum))
             dx, dy = ca * sun[0] + sa * sun[1], -sa * sun[0] + ca * sun[1]
             sides = (dx < -0.15, dx > 0.15, dy < -0.15, dy > 0.15)
         coverage = np.where(_follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr), 0.0, coverage)
@@ -770,7 +774,7 @@ class OrientedBoxFitter:
             return self._sun[1]
         votes = []
         for tpl in list(self._templates.values()) + list(self._retired.values()):
-            if tpl.fg_count < 5 or tpl.angle is None or tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
+            if tpl.fg_count < 5 or tpl.heading_sum == 0 or tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
                 continue
             coverage, shadow = self._shadow_maps(tpl)
             if shadow is None:
@@ -781,7 +785,7 @@ class OrientedBoxFitter:
             vx, vy = ex[1] - ex[0], ex[3] - ex[2]
             if np.hypot(vx, vy) < 1.0:
                 continue
-            ca, sa = np.cos(tpl.angle), np.sin(tpl.angle)
+            ca, sa = np.cos(np.angle(tpl.heading_sum)), np.sin(np.angle(tpl.heading_sum))
             v = np.array([ca * vx - sa * vy, sa * vx + ca * vy])
             votes.append(v / np.linalg.norm(v))
         sun = None
