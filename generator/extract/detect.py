@@ -13,7 +13,8 @@ per metre; from step 3 on only in padded tiles around the seeded components):
    little narrower than the narrowest vehicle removes pedestrians, bicycles, thin
    shadows, swaying foliage edges, paint glints and compression noise, and parts of
    a blob are restored only near what survived; a blob holding two vehicle-sized
-   cores of strong difference (side by side, nose to tail) is cut between them;
+   cores of strong difference (side by side, nose to tail) is cut between them,
+   unless the cut line runs over strong difference (through one vehicle);
 4. connected components are measured in metres through the ground map and kept
    when they could be a vehicle (area, length, width, fill of their oriented box)
    and when the ground does not explain them: a smooth re-fit of the illumination
@@ -125,6 +126,11 @@ class MotionDetector:
             ground hold no vehicle-sized part is not reported (None: no test).
         ground_chroma: largest spread of the per-channel log ratio frame / background
             of a ground-following pixel (a shadow dims all channels alike).
+        cut_max_strong: a blob is not cut between two cores where this fraction or
+            more of the cut line lies on strong difference (above the seed threshold):
+            the gap between two vehicles is weak blur nearly all along; a line through
+            one vehicle's weak windows still crosses its body at the sides (0.2 kept
+            every cut between vehicles on 15 captures; 0.3 still cut white cars apart).
     """
 
     def __init__(
@@ -153,6 +159,7 @@ class MotionDetector:
         require_core: bool = True,
         ground_ncc: float | None = 0.5,
         ground_chroma: float = 0.12,
+        cut_max_strong: float = 0.2,
     ):
         if not classes:
             raise ValueError("classes: expected at least one vehicle class")
@@ -195,6 +202,7 @@ class MotionDetector:
         self.require_core = bool(require_core)
         self.ground_ncc = None if ground_ncc is None else float(ground_ncc)
         self.ground_chroma = float(ground_chroma)
+        self.cut_max_strong = float(cut_max_strong)
         self._cores = np.zeros((self.work_size[1], self.work_size[0]), bool)
         self._low = np.zeros((self.work_size[1], self.work_size[0]), np.uint8)
         self._close = _disc(0.2 * work_px_per_m)
@@ -235,6 +243,10 @@ class MotionDetector:
         # (work box x0, y0, x1, y1, age): a blob in nearly the same box is the same
         # object one frame on and keeps the verdict, re-tested every few frames.
         self._passed: list[tuple[int, int, int, int, int]] = []
+        # Blobs of the last frame that failed the ground test, as (x0, y0, x1, y1, age,
+        # area): a blob in almost the same box with almost the same area (a shadow that
+        # stays, not a vehicle coming out of it) keeps that verdict for a few frames.
+        self._rejected: list[tuple[int, int, int, int, int, int]] = []
 
     # -- the verb ------------------------------------------------------------
 
@@ -465,10 +477,14 @@ class MotionDetector:
             cut[:, :-1] |= near[:, :-1] != near[:, 1:]
             cut[:-1, :] |= near[:-1, :] != near[1:, :]
             line = cut & inside
-            # Vehicles side by side are joined by weak blur only; a cut through strong
-            # difference would halve one vehicle (a long bright car with two cores).
-            if line.any() and np.median(diff[y : y + h, x : x + w][line]) > np.median(hi[y : y + h, x : x + w][line]):
-                continue
+            # Vehicles side by side are joined by weak blur only, all along the gap; a
+            # cut through strong difference would halve one vehicle (a long bright car
+            # with two cores; a white car whose road-dark windows part its bonnet from
+            # its boot: the line still crosses the body's sides beside the glass).
+            if line.any():
+                d_line, hi_line = diff[y : y + h, x : x + w][line], hi[y : y + h, x : x + w][line]
+                if np.median(d_line) > np.median(hi_line) or np.mean(d_line > hi_line) >= self.cut_max_strong:
+                    continue
             if out is fg:
                 out = fg.copy()
             out[y : y + h, x : x + w][cut & inside] = 0
@@ -480,6 +496,7 @@ class MotionDetector:
         if not tiles:
             self._ghost_hist = []
             self._passed = []
+            self._rejected = []
             return Blobs.empty(index, time_s)
         # the plate border counts as an edge too (constant border of 1 = invalid)
         near_edge = cv2.dilate((~valid).astype(np.uint8), np.ones((5, 5), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
@@ -488,6 +505,7 @@ class MotionDetector:
         keep_boxes, keep_masks, areas, lengths, widths, edges, centroids = [], [], [], [], [], [], []
         ghosts: list[np.ndarray] = []
         passed: list[tuple[int, int, int, int, int]] = []
+        rejected: list[tuple[int, int, int, int, int, int]] = []
         for tx, ty, tile, whole in tiles:
             n, lab, stats, cents = cv2.connectedComponentsWithStats(tile, connectivity=4)  # 4: the cuts of _split are 4-connected
             th, tw = tile.shape
@@ -522,6 +540,11 @@ class MotionDetector:
                 age = self._verdict_age((x, y, x + w, y + h))
                 if age is None:
                     if self.ground_ncc is not None:
+                        box = (x, y, x + w, y + h)
+                        r_age = self._rejected_age(box, area)
+                        if r_age is not None:
+                            rejected.append((*box, r_age + 1, area))
+                            continue
                         # A piece cut from a larger blob is narrower than a whole vehicle:
                         # its body is measured after a finer opening.
                         if lab_whole is None:
@@ -530,6 +553,7 @@ class MotionDetector:
                         piece = area < 0.97 * np.count_nonzero(lab_whole == j)
                         disc = self._strong_open if piece else self._core
                         if not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2, touches or piece, disc):
+                            rejected.append((*box, 1, area))
                             continue  # the ground seen through a shadow or a gain change, no vehicle in it
                     if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):
                         full = np.zeros(fn.shape[:2], bool)
@@ -552,6 +576,7 @@ class MotionDetector:
                 centroids.append((cu, cv))
         self._absorb(ghosts, fn)
         self._passed = passed
+        self._rejected = rejected
         if not keep_boxes:
             return Blobs.empty(index, time_s)
         return Blobs(
@@ -587,6 +612,19 @@ class MotionDetector:
                 continue
             inter = iw * ih
             if inter >= min_iou * ((x1 - x0) * (y1 - y0) + (a1 - a0) * (b1 - b0) - inter) and age < max_age:
+                return age
+        return None
+
+    def _rejected_age(self, box: tuple[int, int, int, int], area: int, min_iou: float = 0.85, max_area_change: float = 0.05, max_age: int = 3) -> int | None:
+        """Frames for which a blob in almost this box and of almost this area has failed the ground test untested (None: test it)."""
+        x0, y0, x1, y1 = box
+        for a0, b0, a1, b1, age, a_area in self._rejected:
+            iw = min(x1, a1) - max(x0, a0)
+            ih = min(y1, b1) - max(y0, b0)
+            if iw <= 0 or ih <= 0 or age >= max_age or abs(area - a_area) > max_area_change * a_area:
+                continue
+            inter = iw * ih
+            if inter >= min_iou * ((x1 - x0) * (y1 - y0) + (a1 - a0) * (b1 - b0) - inter):
                 return age
         return None
 

@@ -224,3 +224,23 @@ def test_shadow_arriving_before_its_vehicle_is_not_reported_and_an_entering_car_
     blobs = _detector(plate).detect(frame, 0, 0.0)
     assert len(blobs) == 1 and bool(blobs.touches_edge[0])
     assert blobs.centroid_px[0][0] > W - 40 and abs(blobs.centroid_px[0][1] - 330) < 4
+
+
+def test_white_car_with_road_dark_windows_is_not_cut_in_two():
+    # Plain asphalt; the glass is the road's grey and spans all but the body's thin
+    # sides, so bonnet and boot are two strong cores with weak glass between them, as a
+    # gap between two cars would be. Work grid at plate resolution, unblurred: the
+    # sides stay thin enough for the opening to part the cores.
+    rng = np.random.default_rng(11)
+    plate = np.clip(100 + rng.normal(0, 2, (H, W, 3)), 0, 255).astype(np.uint8)
+    frame = plate.copy()
+    body = ((400, 240), (4.6 * PPM, 1.8 * PPM), 0)
+    cv2.fillConvexPoly(frame, np.round(cv2.boxPoints(body)).astype(np.int32), (235, 235, 235))
+    cv2.rectangle(frame, (392, 233), (408, 247), (96, 96, 100), -1)  # 1.6 m of glass and roof, 0.2 m white sides
+    frame = _noisy(frame, rng)
+    kw = dict(work_px_per_m=PPM, blur_frame=False)
+    halves = _detector(plate, cut_max_strong=1.0, **kw).detect(frame, 0, 0.0)  # the median rule alone
+    blobs = _detector(plate, **kw).detect(frame, 0, 0.0)
+    assert len(halves) == 2 and np.all(halves.length_m < 2.6)  # what the fraction rule prevents
+    assert len(blobs) == 1
+    assert blobs.length_m[0] == pytest.approx(4.6, abs=0.3)
