@@ -74,3 +74,18 @@ def test_local_gain_follows_vignetting_up_to_the_edge_of_coverage():
     g = local_gain(frame, road, valid, window_px=61)
     edge = slice(W - 60, W - 40)
     assert np.allclose(g[20:-20, edge, 0], gain_true[20:-20, edge], atol=0.04)
+
+
+def test_gain_code_from_uint8_tables_matches_the_float_log_ratio():
+    from truebox.generator.extract.background import GAIN_CODE_SCALE, gain_code
+
+    road = _road()
+    frame = np.clip(road.astype(np.float32) * 0.7, 0, 255).astype(np.uint8)  # everything in shade
+    valid = np.ones((H, W), bool)
+    code8 = gain_code(frame, road, valid, 31, 15)
+    codef = gain_code(frame.astype(np.float32), road.astype(np.float32), valid, 31, 15)
+    assert code8.dtype == np.uint8 and np.abs(code8.astype(int) - codef.astype(int)).max() <= 1
+    gain = np.exp((np.median(code8) - 128.0) / GAIN_CODE_SCALE)
+    assert gain == pytest.approx(0.7 * (np.median(road) + 8 / 0.7) / (np.median(road) + 8), abs=0.02)
+    with pytest.raises(ValueError, match="equal"):
+        gain_code(frame[:, :-1], road, valid, 31)

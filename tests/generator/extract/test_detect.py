@@ -244,3 +244,18 @@ def test_white_car_with_road_dark_windows_is_not_cut_in_two():
     assert len(halves) == 2 and np.all(halves.length_m < 2.6)  # what the fraction rule prevents
     assert len(blobs) == 1
     assert blobs.length_m[0] == pytest.approx(4.6, abs=0.3)
+
+
+def test_lighting_reused_between_estimates_follows_an_exposure_step():
+    plate = _road()
+    rng = np.random.default_rng(12)
+    fresh, reused = _detector(plate, light_every=1), _detector(plate, light_every=3)
+    for k, (gain, x) in enumerate([(1.0, 200), (1.25, 204), (0.8, 208), (1.0, 212)]):  # exposure jumps each frame
+        frame = plate.copy()
+        _car(frame, (x, 150), 4.5, 1.8, 0, (200, 60, 60))
+        frame = _noisy(np.clip(frame.astype(np.float32) * gain, 0, 255).astype(np.uint8), rng)
+        a, b = fresh.detect(frame, k, k / 10), reused.detect(frame, k, k / 10)
+        assert len(a) == len(b) == 1, k
+        assert np.abs(a.boxes_xyxy - b.boxes_xyxy).max() <= 2, k
+    with pytest.raises(ValueError, match="light_every"):
+        _detector(plate, light_every=0)

@@ -201,3 +201,25 @@ def test_median_background_when_no_plate_is_given(capture, tmp_path):
         assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.3, d.frame.index
     found = [len(d.blobs) for d in got]
     assert np.mean(np.array(found) == 2) >= 0.8, found
+
+
+def test_opencv_threads_apply_to_the_front_half_only(capture, monkeypatch):
+    from truebox.generator.extract import front
+
+    seen = []
+    detect = front.MotionDetector.detect
+
+    def spy(self, *a, **k):
+        seen.append(cv2.getNumThreads())
+        return detect(self, *a, **k)
+
+    monkeypatch.setattr(front.MotionDetector, "detect", spy)
+    spec = load_spec(capture[0])
+    before = cv2.getNumThreads()
+    outside = [cv2.getNumThreads() for _ in iter_detections(spec, progress=False, end_s=0.25, opencv_threads=1)]
+    assert seen == [1, 1, 1] and outside == [before] * 3 and cv2.getNumThreads() == before
+    seen.clear()
+    list(iter_detections(spec, progress=False, end_s=0.25, opencv_threads=None))
+    assert seen == [before] * 3
+    with pytest.raises(ValueError, match="opencv_threads"):
+        iter_detections(spec, progress=False, opencv_threads=0)
