@@ -60,6 +60,9 @@ def _roi_mask(shape: tuple[int, int], roi: tuple[int, int, int, int] | None) -> 
     return m
 
 
+_NEXT = np.array([1, 2, 3, 0])  # the next corner of a quad
+
+
 def _plausible(H: np.ndarray, frame_size: tuple[int, int]) -> str:
     """Empty string when H maps the frame to a convex, non-degenerate quad; else why not."""
     if H is None or not np.all(np.isfinite(H)):
@@ -69,12 +72,15 @@ def _plausible(H: np.ndarray, frame_size: tuple[int, int]) -> str:
     denom = corners @ H[2, :2] + H[2, 2]
     if np.any(denom <= 0):
         return "homography sends part of the frame behind the camera"
-    q = apply_homography(H, corners)
-    e = np.roll(q, -1, axis=0) - q
-    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    hom = corners @ H[:2, :2].T + H[:2, 2]
+    q = hom / denom[:, None]
+    nxt = q[_NEXT]
+    e = nxt - q
+    en = e[_NEXT]
+    cross = e[:, 0] * en[:, 1] - e[:, 1] * en[:, 0]
     if not (np.all(cross > 0) or np.all(cross < 0)):
         return "homography folds the frame (non-convex quad)"
-    area = 0.5 * abs(np.sum(q[:, 0] * np.roll(q[:, 1], -1) - np.roll(q[:, 0], -1) * q[:, 1]))
+    area = 0.5 * abs(float(np.sum(q[:, 0] * nxt[:, 1] - nxt[:, 0] * q[:, 1])))
     if not 0.25 < area / float(w * h) < 4.0:
         return f"homography scales the frame area by {area / float(w * h):.2f}"
     return ""
@@ -312,8 +318,11 @@ class Stabilizer:
         T, Ti = self._T_k, np.linalg.inv(self._T_k)
         H = H0
         for _ in range(self.refine_passes):
-            src, dst = self._templates.track(gray, T @ H @ Ti, sel, self.min_ncc, self.match_iters, self.match_tol_px)
-            src, dst = apply_homography(Ti, src), apply_homography(Ti, dst)  # back to full-resolution pixels
+            if k == 1:
+                src, dst = self._templates.track(gray, H, sel, self.min_ncc, self.match_iters, self.match_tol_px)
+            else:
+                src, dst = self._templates.track(gray, T @ H @ Ti, sel, self.min_ncc, self.match_iters, self.match_tol_px)
+                src, dst = apply_homography(Ti, src), apply_homography(Ti, dst)  # back to full-resolution pixels
             if src.shape[0] < self.min_inliers:
                 return Registration(H0, int(src.shape[0]), float("nan"), False, f"only {src.shape[0]} plate corners found in the frame")
             H_fit, inl = cv2.findHomography(src, dst, cv2.USAC_MAGSAC, 1.0, maxIters=2000, confidence=0.999)
@@ -471,8 +480,11 @@ class _PatchTemplates:
         pos = np.arange(p.shape[0])
         work = [base_x, base_y, jac32, basis, sums, tsq, gt, ih]
         dw = d.copy()
+        # Done when at most a twentieth still moves: those are the least stable matches
+        # (low texture, a vehicle in the patch), and the robust fit leaves them out anyway.
+        few = p.shape[0] // 20
         for _ in range(iters):
-            if pos.size == 0:
+            if pos.size <= few or pos.size == 0:
                 break
             bx, by, jw, bw, sw, tw, gw, hw = work
             patch = self._sample(gray, bx, by, jw, dw)
