@@ -4,9 +4,10 @@ Two steps. A coarse homography comes from the previous frame's (a hovering drone
 moves little between frames) or, when there is none or it fails, from binary
 features matched on a downscaled frame against the plate and a robust fit
 (MAGSAC++). It is then refined to sub-pixel accuracy at full resolution:
-Shi-Tomasi corners picked once on the plate are tracked into the frame with
-pyramidal Lucas-Kanade starting from the coarse prediction, and the homography is
-re-fitted robustly on those pairs (``refine="klt"``); or by ECC on a downscaled
+Shi-Tomasi corners picked once on the plate are matched into the frame by
+Lucas-Kanade on zero-mean, unit-variance patches sampled through the coarse
+prediction (one batched product with each template's rows a step), and the
+homography is re-fitted robustly on those pairs (``refine="klt"``); or by ECC on a downscaled
 pyramid level (``refine="ecc"``). Points on moving objects (the previous
 detections, in plate pixels) are left out. A frame whose fit is poor comes back
 with ``ok=False`` and the reason.
@@ -477,8 +478,8 @@ class _PatchTemplates:
         base_y = c32[:, 1, None] + jac32[:, 1, 0, None] * g[None, :, 0] + jac32[:, 1, 1, None] * g[None, :, 1]
         d = np.zeros(p.shape, np.float32)
         ncc = np.full(p.shape[0], -1.0)
-        # The patches still moving, as compact arrays: rebuilt only when enough have
-        # converged that indexing costs less than carrying them.
+        # The patches still moving, as compact arrays (shrunk as patches converge, so an
+        # iteration costs what its moving patches cost).
         pos = np.arange(p.shape[0])
         work = [base_x, base_y, jac32, basis, sums, tsq, gt, ih]
         dw = d.copy()
