@@ -224,8 +224,8 @@ def stage_cpu(spec_path: Path, max_frames: int) -> dict[str, float]:
     """CPU milliseconds a frame (all threads of the process) of each front-half stage, frames decoded beforehand.
 
     Stages as the stream runs them (OpenCV single-threaded): ``decode`` (planes, the
-    decoder's default threads), ``stabilise``, ``warp`` (to the detector's grid) and
-    ``detect``. The first frame (set-up) is left out.
+    decoder's default threads, opening the file included), ``stabilise``, ``warp`` (to
+    the detector's grid) and ``detect``; the first frame's set-up is left out of the last three.
     """
     import resource
 
