@@ -471,7 +471,10 @@ class OrientedBoxFitter:
             return None
         if bg is not None:
             back = cv2.warpAffine(bg, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-            if _ncc(chip[fg], back[fg]) > self.max_background_ncc:
+            # judged inside the blob: its rim may hold ground the mask took in, which is the plate
+            inner = cv2.erode(fg.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+            inner = inner if inner.sum() >= 0.3 * fg.sum() else fg
+            if _ncc(chip[inner], back[inner]) > self.max_background_ncc:
                 return None  # the blob is the plate itself (light change, ghost, noise): no vehicle to learn
         g = abs(self.mask_grow_px)
         if g:
