@@ -743,6 +743,10 @@ class OrientedBoxFitter:
             dx, dy = ca * sun[0] + sa * sun[1], -sa * sun[0] + ca * sun[1]
             sides = (dx < -0.15, dx > 0.15, dy < -0.15, dy > 0.15)
         coverage = np.where(_follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr), 0.0, coverage)
+        if angle_rad is None:
+            # a vehicle that stood: no motion told its masks from the ground, the mean image still does
+            shadowy = tpl.cand_sum >= 0.3 * tpl.fg_count
+            coverage = np.where(_deviant(tpl.follow, tpl.fg_count, coverage) & ~shadowy, np.maximum(coverage, 1.0), coverage)
         body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow, shadow_sides=sides, edge_slack_px=self.edge_slack_px)
         if body is None:
             return tpl.coarse
@@ -953,6 +957,41 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
     ratio = si / np.maximum(sb, 1.0)
     scaled = (corr >= min_corr) & (np.abs(slope - ratio) <= 0.35 * ratio)
     return (var_b >= min_std**2) & (scaled | (corr >= 0.5 * (1.0 + min_corr) + 0.1))
+
+
+def _deviant(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float = 4.0, floor: float = 0.08) -> np.ndarray:
+    """Pixels of a template where the mean image departs from the mean background, inside the coverage map's hull.
+
+    The mean over ``n`` frames is far less noisy than any one frame's difference: a
+    vehicle whose paint is close to the ground (the masks miss parts of it in most
+    frames) still stands out there. The ground's own departure (texture the plate
+    renders differently, a residual misregistration) is measured on the pixels well
+    outside the map; a pixel is deviant above ``factor`` times its median (at least
+    ``floor``, relative to the ground-gained background). Thin lines are opened away,
+    and only what lies inside the convex hull of the map's core (coverage >= 0.5) is
+    returned (``(h, w)`` bool): holes and bays of a body seen from above, never growth.
+
+    Args:
+        sums: ``(5, h, w)`` per-pixel sums of image, background, their squares and product.
+        n: frames summed.
+        coverage: ``(h, w)`` soft foreground map.
+    """
+    if n < 1:
+        return np.zeros(coverage.shape, bool)
+    si, sb = sums[0] / n, sums[1] / n
+    far = coverage < 0.02
+    if far.sum() < 50:
+        return np.zeros(coverage.shape, bool)
+    gain = float(np.median(si[far] / np.maximum(sb[far], 4.0)))
+    dev = np.abs(si - gain * sb) / np.maximum(gain * sb, 4.0)
+    level = max(floor, factor * float(np.median(dev[far])))
+    odd = cv2.morphologyEx((dev > level).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+    core = coverage >= 0.5
+    if core.sum() < 3:
+        return np.zeros(coverage.shape, bool)
+    hull = np.zeros(core.shape, np.uint8)
+    cv2.fillConvexPoly(hull, cv2.convexHull(cv2.findNonZero(core.astype(np.uint8))), 1)
+    return odd & hull.astype(bool)
 
 
 def body_from_coverage(

@@ -258,3 +258,28 @@ def test_heading_fall_back_turns_with_the_direction_of_motion():
     slow = SimpleNamespace(velocity_pxps=np.array([[5.0, 5.0]]))
     assert fitter._heading_from_motion(7, slow, 0, a_pred=0.31) == 0.31  # too slow to tell: the prediction
     assert fitter._heading_from_motion(8, turned, 0, a_pred=0.1) == 0.1  # no free heading known
+
+
+def test_deviant_fills_a_standing_body_the_masks_missed_but_not_the_ground():
+    from truebox.generator.extract.fit import _deviant
+
+    rng = np.random.default_rng(3)
+    h, w, n = 40, 80, 30
+    back = rng.uniform(70, 110, (h, w))  # textured ground, the same under a standing vehicle in every frame
+    body = np.zeros((h, w), bool)
+    body[12:28, 16:64] = True
+    sums = np.zeros((5, h, w))
+    for _ in range(n):
+        img = back + rng.normal(0, 2.0, (h, w))
+        img[body] = 60.0 + rng.normal(0, 2.0, body.sum())  # paint darker than most of the ground
+        sums += np.stack([img, back, img * img, back * back, img * back])
+    coverage = np.zeros((h, w))
+    coverage[12:28, 16:64] = 1.0
+    coverage[14:26, 40:56] = 0.2  # a part of the body the masks missed in most frames
+    got = _deviant(sums, n, coverage)
+    hole = np.zeros((h, w), bool)
+    hole[15:25, 41:55] = True
+    # where the paint differs from the ground it is found; outside the body's hull nothing is
+    differs = np.abs(60.0 - back) / back > 0.12
+    assert got[hole & differs].mean() > 0.9
+    assert not got[~body].any()
