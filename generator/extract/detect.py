@@ -20,8 +20,9 @@ per metre; from step 3 on only in padded tiles around the seeded components):
    and when the ground does not explain them: a smooth re-fit of the illumination
    around the blob (a gain ramp, a cloud's soft edge), a dimmed copy of the ground's
    texture (a cast shadow on textured ground) or, at the edge of the view and for
-   pieces cut off a larger blob, even grey dimming (the shadow of a vehicle still
-   outside, a shadow cut off its vehicle) leave no vehicle-sized part;
+   pieces cut off a larger blob or lying just beside one, even grey dimming (the
+   shadow of a vehicle still outside, a shadow cut off or parted from its vehicle)
+   leave no vehicle-sized part;
 5. a blob whose outline has edges in the background but not in the frame is a
    ghost: the plate shows an object that has left. Ghosts are never reported, and
    one seen in ``ghost_frames`` consecutive frames is written into this detector's
@@ -131,6 +132,9 @@ class MotionDetector:
             the gap between two vehicles is weak blur nearly all along; a line through
             one vehicle's weak windows still crosses its body at the sides (0.2 kept
             every cut between vehicles on 15 captures; 0.3 still cut white cars apart).
+        beside_m: a blob within this gap of another vehicle-sized blob lies beside it
+            (a cast shadow parted from its vehicle by weak difference) and is given the
+            ground test of a piece cut off a larger blob: even grey dimming is ground.
     """
 
     def __init__(
@@ -160,6 +164,7 @@ class MotionDetector:
         ground_ncc: float | None = 0.5,
         ground_chroma: float = 0.12,
         cut_max_strong: float = 0.2,
+        beside_m: float = 0.5,
     ):
         if not classes:
             raise ValueError("classes: expected at least one vehicle class")
@@ -205,6 +210,7 @@ class MotionDetector:
         self.cut_max_strong = float(cut_max_strong)
         self._cores = np.zeros((self.work_size[1], self.work_size[0]), bool)
         self._low = np.zeros((self.work_size[1], self.work_size[0]), np.uint8)
+        self._fn = np.zeros((self.work_size[1], self.work_size[0], 3), np.uint8)  # the last frame under the background's lighting
         self._close = _disc(0.2 * work_px_per_m)
         self._core = _disc(core_fraction * self.min_width_m * work_px_per_m)
         self._core_r = int(np.ceil(core_fraction * self.min_width_m * work_px_per_m / 2.0)) + 1
@@ -212,6 +218,7 @@ class MotionDetector:
         self._strong_open = _disc(0.4 * work_px_per_m)
         self._ncc_win = max(3, int(round(1.0 * work_px_per_m)) | 1)
         self._ring_px = max(4, int(round(1.5 * work_px_per_m)))
+        self._beside_px = max(1, int(round(beside_m * work_px_per_m)))
         # margin of a foreground tile: wider than the restoring dilation and the ghost test's ring
         self._tile_pad = max(self._restore.shape[0], 16) + 2
         # Gain and noise level live on the work grid reduced by an integer factor, to
@@ -317,6 +324,7 @@ class MotionDetector:
             lo8 = np.clip(np.floor(lo), 0, 255).astype(np.uint8)
             self._thresholds = (hi8, lo8, lo)
         hi8, lo8, lo = self._thresholds
+        self._fn = fn  # the cuts between cores look at the frame itself along a cut line
         tiles = self._segment(diff, hi8, lo8)
         self._valid_now = valid
         blobs = self._measure(tiles, fn, bg, valid, lo, index, time_s)
@@ -482,14 +490,42 @@ class MotionDetector:
             # cut through strong difference would halve one vehicle (a long bright car
             # with two cores; a white car whose road-dark windows part its bonnet from
             # its boot: the line still crosses the body's sides beside the glass).
+            # The two-way distance vanishes along any sharp edge between something
+            # brighter and something darker than the ground (a white trailer against
+            # its own shadow, a white roof against dark glass): a line pixel with both
+            # within a pixel of it counts as strong too, where the ground is flat (a
+            # paint edge shifted by a fraction of a pixel also leaves both signs). A
+            # gap between two vehicles shows the ground: weak either way.
             if line.any():
                 d_line, hi_line = diff[y : y + h, x : x + w][line], hi[y : y + h, x : x + w][line]
-                if np.median(d_line) > np.median(hi_line) or np.mean(d_line > hi_line) >= self.cut_max_strong:
+                if np.median(d_line) > np.median(hi_line):
+                    continue
+                if np.mean((d_line > hi_line) | self._seam((x0 + x, y0 + y, w, h), line, hi_line)) >= self.cut_max_strong:
                     continue
             if out is fg:
                 out = fg.copy()
             out[y : y + h, x : x + w][cut & inside] = 0
         return out
+
+    def _seam(self, box: tuple[int, int, int, int], line: np.ndarray, hi_line: np.ndarray) -> np.ndarray:
+        """Which pixels of ``line`` lie on an edge between brighter and darker than the ground.
+
+        ``box`` ``(x, y, w, h)`` on the work grid holds the ``(h, w)`` bool ``line``;
+        ``hi_line`` is the seed threshold at its pixels. A pixel is on such an edge when
+        within one pixel the frame is above the background by more than the threshold
+        in some channel and below it by more in some channel, and the background
+        there is flat (its 3x3 range under the threshold).
+        """
+        x, y, w, h = box
+        x0, y0, x1, y1 = max(0, x - 1), max(0, y - 1), min(self.work_size[0], x + w + 1), min(self.work_size[1], y + h + 1)
+        f, b = self._fn[y0:y1, x0:x1], self._bg8[y0:y1, x0:x1]
+        k3 = np.ones((3, 3), np.uint8)
+        above = cv2.dilate(cv2.subtract(f, b).max(axis=2), k3)
+        below = cv2.dilate(cv2.subtract(b, f).max(axis=2), k3)
+        rng = cv2.subtract(self._bg_max[y0:y1, x0:x1], self._bg_min[y0:y1, x0:x1]).max(axis=2)
+        r, c = y - y0, x - x0
+        above, below, rng = above[r : r + h, c : c + w][line], below[r : r + h, c : c + w][line], rng[r : r + h, c : c + w][line]
+        return (above > hi_line) & (below > hi_line) & (rng <= hi_line)
 
     def _measure(
         self, tiles: list[tuple[int, int, np.ndarray, np.ndarray]], fn: np.ndarray, bg: np.ndarray, valid: np.ndarray, lo: np.ndarray, index: int, time_s: float
@@ -549,11 +585,18 @@ class MotionDetector:
                         # A piece cut from a larger blob is narrower than a whole vehicle:
                         # its body is measured after a finer opening.
                         if lab_whole is None:
-                            lab_whole = cv2.connectedComponents(whole, connectivity=8)[1]
+                            _, lab_whole, whole_area, _ = cv2.connectedComponentsWithStats(whole, connectivity=8)
+                            whole_area = whole_area[:, cv2.CC_STAT_AREA]
                         j = lab_whole[yl : yl + h, xl : xl + w][crop][0]
-                        piece = area < 0.97 * np.count_nonzero(lab_whole == j)
+                        piece = area < 0.97 * whole_area[j]
                         disc = self._strong_open if piece else self._core
-                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, f * self.min_length_m * self.min_width_m / mpp_w**2, touches or piece, disc):
+                        min_px = f * self.min_length_m * self.min_width_m / mpp_w**2
+                        # A cast shadow lies against its vehicle: cut off it (a piece) or
+                        # parted from it by a sliver of weak difference (a separate blob
+                        # beside one of vehicle size); either way evenly grey dimming in it
+                        # is the ground in shade, not a body.
+                        beside = piece or self._beside(lab_whole, whole_area, j, (xl, yl, w, h), crop, min_px)
+                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, min_px, touches or beside, disc):
                             rejected.append((*box, 1, area))
                             continue  # the ground seen through a shadow or a gain change, no vehicle in it
                     if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):
@@ -628,6 +671,23 @@ class MotionDetector:
             if inter >= min_iou * ((x1 - x0) * (y1 - y0) + (a1 - a0) * (b1 - b0) - inter):
                 return age
         return None
+
+    def _beside(self, lab: np.ndarray, areas: np.ndarray, j: int, box: tuple[int, int, int, int], crop: np.ndarray, min_area_px: float) -> bool:
+        """True when another blob of at least ``min_area_px`` lies within ``beside_m`` of blob ``j``.
+
+        ``lab`` labels one tile's blobs (before the cuts), ``areas`` their pixel counts;
+        ``box`` ``(x, y, w, h)`` and ``crop`` (its ``(h, w)`` bool mask) place blob ``j`` in the tile.
+        """
+        x, y, w, h = box
+        r = self._beside_px
+        H, W = lab.shape
+        x0, y0, x1, y1 = max(0, x - r), max(0, y - r), min(W, x + w + r), min(H, y + h + r)
+        near = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        near[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = crop
+        near = cv2.dilate(near, _disc(2 * r + 1)).view(bool)
+        others = np.unique(lab[y0:y1, x0:x1][near])
+        others = others[(others != 0) & (others != j)]
+        return bool(others.size) and float(areas[others].max()) >= min_area_px
 
     def _has_body(
         self,
