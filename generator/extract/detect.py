@@ -128,7 +128,8 @@ class MotionDetector:
         ground_chroma: largest spread of the per-channel log ratio frame / background
             of a ground-following pixel (a shadow dims all channels alike).
         cut_max_strong: a blob is not cut between two cores where this fraction or
-            more of the cut line lies on strong difference (above the seed threshold):
+            more of the cut line lies on strong difference (above the seed threshold,
+            or on flat ground between brighter and darker than it within a pixel):
             the gap between two vehicles is weak blur nearly all along; a line through
             one vehicle's weak windows still crosses its body at the sides (0.2 kept
             every cut between vehicles on 15 captures; 0.3 still cut white cars apart).
@@ -251,9 +252,10 @@ class MotionDetector:
         # (work box x0, y0, x1, y1, age): a blob in nearly the same box is the same
         # object one frame on and keeps the verdict, re-tested every few frames.
         self._passed: list[tuple[int, int, int, int, int]] = []
-        # Blobs of the last frame that failed the ground test, as (x0, y0, x1, y1, age,
-        # area): a blob in almost the same box with almost the same area (a shadow that
-        # stays, not a vehicle coming out of it) keeps that verdict for a few frames.
+        # Blobs that failed the ground test, as (x0, y0, x1, y1, age, area) of the frame
+        # they were tested in: a blob that stays in almost that box with almost that
+        # area (a shadow that stays, not a vehicle coming out of it or driving on)
+        # keeps the verdict for a few frames.
         self._rejected: list[tuple[int, int, int, int, int, int]] = []
 
     # -- the verb ------------------------------------------------------------
@@ -325,8 +327,8 @@ class MotionDetector:
             self._thresholds = (hi8, lo8, lo)
         hi8, lo8, lo = self._thresholds
         self._fn = fn  # the cuts between cores look at the frame itself along a cut line
-        tiles = self._segment(diff, hi8, lo8)
         self._valid_now = valid
+        tiles = self._segment(diff, hi8, lo8)
         blobs = self._measure(tiles, fn, bg, valid, lo, index, time_s)
         return blobs
 
@@ -492,15 +494,16 @@ class MotionDetector:
             # its boot: the line still crosses the body's sides beside the glass).
             # The two-way distance vanishes along any sharp edge between something
             # brighter and something darker than the ground (a white trailer against
-            # its own shadow, a white roof against dark glass): a line pixel with both
-            # within a pixel of it counts as strong too, where the ground is flat (a
-            # paint edge shifted by a fraction of a pixel also leaves both signs). A
-            # gap between two vehicles shows the ground: weak either way.
+            # its own shadow, a white roof against dark glass), so a line pixel on such
+            # an edge counts as strong too (on flat ground only: a paint edge shifted by
+            # a fraction of a pixel also leaves both signs). A gap between two vehicles
+            # shows the ground: weak either way.
             if line.any():
                 d_line, hi_line = diff[y : y + h, x : x + w][line], hi[y : y + h, x : x + w][line]
-                if np.median(d_line) > np.median(hi_line):
+                strong = d_line > hi_line
+                if np.median(d_line) > np.median(hi_line) or np.mean(strong) >= self.cut_max_strong:
                     continue
-                if np.mean((d_line > hi_line) | self._seam((x0 + x, y0 + y, w, h), line, hi_line)) >= self.cut_max_strong:
+                if np.mean(strong | self._seam((x0 + x, y0 + y, w, h), line, hi_line)) >= self.cut_max_strong:
                     continue
             if out is fg:
                 out = fg.copy()
@@ -578,9 +581,9 @@ class MotionDetector:
                 if age is None:
                     if self.ground_ncc is not None:
                         box = (x, y, x + w, y + h)
-                        r_age = self._rejected_age(box, area)
-                        if r_age is not None:
-                            rejected.append((*box, r_age + 1, area))
+                        kept = self._rejected_entry(box, area)
+                        if kept is not None:
+                            rejected.append((*kept[:4], kept[4] + 1, kept[5]))
                             continue
                         # A piece cut from a larger blob is narrower than a whole vehicle:
                         # its body is measured after a finer opening.
@@ -659,17 +662,28 @@ class MotionDetector:
                 return age
         return None
 
-    def _rejected_age(self, box: tuple[int, int, int, int], area: int, min_iou: float = 0.85, max_area_change: float = 0.05, max_age: int = 3) -> int | None:
-        """Frames for which a blob in almost this box and of almost this area has failed the ground test untested (None: test it)."""
+    def _rejected_entry(
+        self, box: tuple[int, int, int, int], area: int, min_iou: float = 0.85, max_area_change: float = 0.05, max_age: int = 3, max_shift_px: float = 1.0
+    ) -> tuple[int, int, int, int, int, int] | None:
+        """The remembered failed ground test that a blob in this work box with this pixel area repeats (None: test it).
+
+        It repeats one when the blob has stayed put since that test: its box overlaps the
+        tested one by ``min_iou``, its centre has moved at most ``max_shift_px`` and its
+        area by at most ``max_area_change``, fewer than ``max_age`` frames on. A moving
+        blob is tested afresh (a vehicle that failed once, driving on).
+        """
         x0, y0, x1, y1 = box
-        for a0, b0, a1, b1, age, a_area in self._rejected:
+        for entry in self._rejected:
+            a0, b0, a1, b1, age, a_area = entry
             iw = min(x1, a1) - max(x0, a0)
             ih = min(y1, b1) - max(y0, b0)
             if iw <= 0 or ih <= 0 or age >= max_age or abs(area - a_area) > max_area_change * a_area:
                 continue
+            if max(abs((x0 + x1) - (a0 + a1)), abs((y0 + y1) - (b0 + b1))) > 2.0 * max_shift_px:
+                continue
             inter = iw * ih
             if inter >= min_iou * ((x1 - x0) * (y1 - y0) + (a1 - a0) * (b1 - b0) - inter):
-                return age
+                return entry
         return None
 
     def _beside(self, lab: np.ndarray, areas: np.ndarray, j: int, box: tuple[int, int, int, int], crop: np.ndarray, min_area_px: float) -> bool:
