@@ -135,7 +135,8 @@ class MotionDetector:
             every cut between vehicles on 15 captures; 0.3 still cut white cars apart).
         beside_m: a blob within this gap of another vehicle-sized blob lies beside it
             (a cast shadow parted from its vehicle by weak difference) and is given the
-            ground test of a piece cut off a larger blob: even grey dimming is ground.
+            ground test of a piece cut off a larger blob: even grey dimming is ground
+            (0: off).
     """
 
     def __init__(
@@ -219,7 +220,7 @@ class MotionDetector:
         self._strong_open = _disc(0.4 * work_px_per_m)
         self._ncc_win = max(3, int(round(1.0 * work_px_per_m)) | 1)
         self._ring_px = max(4, int(round(1.5 * work_px_per_m)))
-        self._beside_px = max(1, int(round(beside_m * work_px_per_m)))
+        self._beside_px = int(round(beside_m * work_px_per_m)) if beside_m > 0 else 0
         # margin of a foreground tile: wider than the restoring dilation and the ghost test's ring
         self._tile_pad = max(self._restore.shape[0], 16) + 2
         # Gain and noise level live on the work grid reduced by an integer factor, to
@@ -598,7 +599,7 @@ class MotionDetector:
                         # parted from it by a sliver of weak difference (a separate blob
                         # beside one of vehicle size); either way evenly grey dimming in it
                         # is the ground in shade, not a body.
-                        beside = piece or self._beside(lab_whole, whole_area, j, (xl, yl, w, h), crop, min_px)
+                        beside = piece or (self._beside_px > 0 and self._beside(lab_whole, whole_area, j, (xl, yl, w, h), crop, min_px))
                         if not self._has_body(fn, bg, crop, (x, y, w, h), lo, min_px, touches or beside, disc):
                             rejected.append((*box, 1, area))
                             continue  # the ground seen through a shadow or a gain change, no vehicle in it

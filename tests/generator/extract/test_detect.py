@@ -259,3 +259,46 @@ def test_lighting_reused_between_estimates_follows_an_exposure_step():
         assert np.abs(a.boxes_xyxy - b.boxes_xyxy).max() <= 2, k
     with pytest.raises(ValueError, match="light_every"):
         _detector(plate, light_every=0)
+
+
+def test_shadow_parted_from_its_vehicle_is_not_a_vehicle():
+    # Plain asphalt (no texture for the shadow to keep): the shadow is told from a
+    # body only by its even grey dimming, which counts beside a vehicle-sized blob.
+    rng = np.random.default_rng(12)
+    plate = np.clip(100 + rng.normal(0, 2, (H, W, 3)), 0, 255).astype(np.uint8)
+    frame = plate.copy()
+    _car(frame, (400, 240), 4.5, 1.8, 0, (200, 200, 205))
+    frame = _shadow(frame, (397, 240 + 9 + 6.5 + 7.5), 4.2, 1.5, 0, gain=0.5)  # 0.65 m of road between them
+    frame = _noisy(frame, rng)
+    alone = _detector(plate, beside_m=0).detect(frame, 0, 0.0)
+    assert len(alone) == 2  # two blobs: the shadow on its own passes the ground test
+    blobs = _detector(plate).detect(frame, 0, 0.0)
+    assert len(blobs) == 1
+    assert np.hypot(*(blobs.centroid_px[0] - (400, 240))) < 3
+    assert blobs.length_m[0] == pytest.approx(4.9, abs=0.4)
+
+
+def test_trailer_is_not_cut_off_its_cab_along_its_own_shadow():
+    # A white trailer over a white crossing band (no difference there) and its dark
+    # shadow along its side, parted by a pixel of road: the two-way distance is weak
+    # on that edge, and a line along it and across the band would cut the trailer's
+    # rear off the rest (cab and shadow).
+    rng = np.random.default_rng(13)
+    plate = np.clip(100 + rng.normal(0, 2, (H, W, 3)), 0, 255).astype(np.uint8)
+    cv2.rectangle(plate, (300, 190), (500, 201), (230, 230, 230), -1)
+    frame = _shadow(plate, (421, 190), 1.5, 9.0, 0, gain=0.5)
+    cv2.rectangle(frame, (388, 140), (412, 214), (235, 235, 235), -1)  # trailer, rear up
+    cv2.rectangle(frame, (388, 215), (412, 234), (40, 110, 40), -1)  # cab
+    blobs = _detector(plate).detect(_noisy(frame, rng), 0, 0.0)
+    assert len(blobs) == 1
+    assert blobs.length_m[0] == pytest.approx(9.5, abs=0.5)
+
+
+def test_a_failed_ground_test_is_repeated_only_for_a_blob_that_stays_put():
+    det = _detector(_road())
+    det._rejected = [(100, 50, 140, 70, 1, 600)]  # tested and failed one frame ago
+    assert det._rejected_entry((100, 50, 140, 70), 610) == (100, 50, 140, 70, 1, 600)  # a shadow that stays
+    assert det._rejected_entry((102, 50, 142, 70), 600) is None  # 2 px on: a vehicle driving on is tested afresh
+    assert det._rejected_entry((100, 50, 140, 70), 660) is None  # its area changed: something came out of it
+    det._rejected = [(100, 50, 140, 70, 3, 600)]
+    assert det._rejected_entry((100, 50, 140, 70), 600) is None  # the verdict is kept 3 frames at most
