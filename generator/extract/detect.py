@@ -14,7 +14,9 @@ per metre; from step 3 on only in padded tiles around the seeded components):
    shadows, swaying foliage edges, paint glints and compression noise, and parts of
    a blob are restored only near what survived; a blob holding two vehicle-sized
    cores of strong difference (side by side, nose to tail) is cut between them,
-   unless the cut line runs over strong difference (through one vehicle);
+   unless the cut line runs over strong difference (through one vehicle) or along
+   an edge between brighter and darker than the ground (a vehicle against its own
+   shadow);
 4. connected components are measured in metres through the ground map and kept
    when they could be a vehicle (area, length, width, fill of their oriented box)
    and when the ground does not explain them: a smooth re-fit of the illumination
