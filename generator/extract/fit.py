@@ -982,7 +982,7 @@ def _deviant(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float = 4.0
     far = coverage < 0.02
     if far.sum() < 50:
         return np.zeros(coverage.shape, bool)
-    gain = float(np.median(si[far] / np.maximum(sb[far], 4.0)))
+    gain = _ground_gain(si, sb, coverage)
     dev = np.abs(si - gain * sb) / np.maximum(gain * sb, 4.0)
     level = max(floor, factor * float(np.median(dev[far])))
     odd = cv2.morphologyEx((dev > level).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
