@@ -34,6 +34,7 @@ per metre; from step 3 on only in padded tiles around the seeded components):
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -43,10 +44,28 @@ from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
 from truebox.generator.spec import VehicleClass
 
-__all__ = ["MotionDetector"]
+__all__ = ["MotionDetector", "WorkSource"]
 
 # gain code (see gain_code) -> 1 / gain
 _INV_GAIN = np.exp(-(np.arange(256, dtype=np.float64) - 128.0) / GAIN_CODE_SCALE).astype(np.float32)
+
+
+class WorkSource(Protocol):
+    """A registered frame that resamples itself onto a detector's work grid on request.
+
+    ``full()`` gives ``(image (h, w, 3) uint8, coverage (h, w) bool)`` of the whole
+    grid, ``valid()`` the coverage alone, ``warp((x0, y0, x1, y1))`` the image of one
+    rectangle (x1, y1 exclusive) and ``coarse()`` the image at half the resolution
+    (``(ceil(h / 2), ceil(w / 2), 3)``, pixel ``i`` over work pixels ``2i, 2i + 1``).
+    """
+
+    def full(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def valid(self) -> np.ndarray: ...
+
+    def warp(self, box: tuple[int, int, int, int]) -> np.ndarray: ...
+
+    def coarse(self) -> np.ndarray: ...
 
 
 def _disc(diameter_px: float) -> np.ndarray:
@@ -65,6 +84,33 @@ def _fill_holes(mask: np.ndarray) -> np.ndarray:
     ff = np.zeros((h + 4, w + 4), np.uint8)
     cv2.floodFill(flood, ff, (0, 0), 2)
     return ((flood[1:-1, 1:-1] != 2)).astype(np.uint8)
+
+
+def _two_way(fn: np.ndarray, bg: np.ndarray, bg_min: np.ndarray, bg_max: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``(h, w)`` uint8 two-way 3x3 range distance of a normalised frame from the background, 0 where not ``valid``.
+
+    The frame against the background's 3x3 range and the background against the
+    frame's, the larger per pixel, the largest channel.
+    """
+    k3 = np.ones((3, 3), np.uint8)
+    over = cv2.max(cv2.subtract(fn, bg_max), cv2.subtract(bg_min, fn))
+    over = cv2.max(over, cv2.max(cv2.subtract(bg, cv2.dilate(fn, k3)), cv2.subtract(cv2.erode(fn, k3), bg)))
+    c0, c1, c2 = cv2.split(over)
+    return cv2.bitwise_and(cv2.max(cv2.max(c0, c1), c2), valid.view(np.uint8) * np.uint8(255))
+
+
+def _pad_to(img: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Edge-extend (or crop) the first two axes of ``img`` to ``(h, w)``."""
+    img = img[:h, :w]
+    if img.shape[:2] != (h, w):
+        img = cv2.copyMakeBorder(img, 0, h - img.shape[0], 0, w - img.shape[1], cv2.BORDER_REPLICATE)
+    return img
+
+
+def _halve(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The mean of each 2x2 block of a work-grid image (edge-extended), on a grid of ``size`` ``(w, h)``."""
+    w, h = size
+    return cv2.resize(_pad_to(img, 2 * h, 2 * w), (w, h), interpolation=cv2.INTER_AREA)
 
 
 def _merge_boxes(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, int, int]]:
@@ -129,6 +175,16 @@ class MotionDetector:
             ground hold no vehicle-sized part is not reported (None: no test).
         ground_chroma: largest spread of the per-channel log ratio frame / background
             of a ground-following pixel (a shadow dims all channels alike).
+        tile_path: with a :class:`WorkSource` (see :meth:`detect`), difference only
+            boxes around the candidates of a coarse difference and last frame's blobs on
+            frames between lighting estimates.
+        max_tile_fraction: the tile path is left for the whole grid when its boxes would
+            cover more than this share of it (and for the next frame when this frame's
+            foreground tiles did).
+        shift_margin: the tile path measures the lighting's shift on its coarse image and
+            warps the whole frame when the share of samples at or below their median is
+            within this of a half (the whole frame's samples might round the other way;
+            flips were seen within 0.012 only, on 6 captures).
         cut_max_strong: a blob is not cut between two cores where this fraction or
             more of the cut line lies on strong difference (above the seed threshold,
             or on flat ground between brighter and darker than it within a pixel):
@@ -169,6 +225,9 @@ class MotionDetector:
         ground_chroma: float = 0.12,
         cut_max_strong: float = 0.2,
         beside_m: float = 0.5,
+        tile_path: bool = True,
+        max_tile_fraction: float = 0.35,
+        shift_margin: float = 0.04,
     ):
         if not classes:
             raise ValueError("classes: expected at least one vehicle class")
@@ -225,6 +284,29 @@ class MotionDetector:
         self._beside_px = int(round(beside_m * work_px_per_m)) if beside_m > 0 else 0
         # margin of a foreground tile: wider than the restoring dilation and the ghost test's ring
         self._tile_pad = max(self._restore.shape[0], 16) + 2
+        # what the steps after the difference read around a seeded component (its
+        # morphology reads the component only): the ground test's ring, the ghost test's
+        # ring, the restoring dilation of an absorbed ghost, the beside test's gap
+        self._read_margin = max(self._ring_px, 8, self._restore.shape[0], self._beside_px) + 2
+        # the margin of a candidate box of the tile path around its coarse pixels (the read
+        # margin, a coarse pixel, and the 4 px cells the components are boxed on), and
+        # around last frame's boxes (and 1 m of travel)
+        self._source_margin = self._read_margin + 2 + 8
+        self._travel_px = int(np.ceil(work_px_per_m))
+        self.tile_path = bool(tile_path)
+        if not 0.0 <= float(max_tile_fraction) <= 1.0:
+            raise ValueError(f"max_tile_fraction: expected a fraction in [0, 1], got {max_tile_fraction!r}")
+        self.max_tile_fraction = float(max_tile_fraction)
+        self._busy = False
+        self._seeded_boxes: list[tuple[int, int, int, int]] = []  # last frame's seeded components, with the read margin
+        self._miss = (0, 0, 0, 0)  # the box (with margin) of the last seeded component found outside the tile path's boxes
+        self._coarse_bg: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._coarse_thr: tuple | None = None
+        self._coarse_inv: tuple | None = None
+        self._shifted: tuple | None = None  # (gain code, shift, 1 / gain on the work grid) last made
+        if not 0.0 <= float(shift_margin) < 0.5:
+            raise ValueError(f"shift_margin: expected a share in [0, 0.5), got {shift_margin!r}")
+        self.shift_margin = float(shift_margin)
         # Gain and noise level live on the work grid reduced by an integer factor, to
         # about 2 px/m (edge-extended to a multiple of it: exact block means, and the
         # way back is the same interpolation everywhere).
@@ -269,7 +351,10 @@ class MotionDetector:
         Args:
             plate_image: ``(Hp, Wp, 3)`` uint8 BGR, the frame warped onto the plate grid,
                 or already on the downscaled grid ``work_size`` (warped there directly,
-                which is much cheaper for large plates).
+                which is much cheaper for large plates), or a :class:`WorkSource` that
+                warps itself there: then, with ``tile_path``, frames between lighting
+                estimates are warped and differenced only around candidates (the same
+                blobs; ``valid_mask`` is then the source's own).
             frame: its frame index (or the Frame).
             time_s: its time, seconds.
             valid_mask: ``(Hp, Wp)`` (or work-grid) bool, pixels the frame covers (default all).
@@ -278,6 +363,12 @@ class MotionDetector:
             Blobs in plate pixels, metres measured through the ground map.
         """
         index = frame.index if isinstance(frame, Frame) else int(frame)
+        if hasattr(plate_image, "warp") and hasattr(plate_image, "full"):
+            return self._detect_source(plate_image, index, time_s)
+        return self._detect_image(plate_image, index, time_s, valid_mask)
+
+    def _detect_image(self, plate_image: np.ndarray, index: int, time_s: float, valid_mask: np.ndarray | None) -> Blobs:
+        """:meth:`detect` on a frame already warped onto the plate or the work grid."""
         img = np.asarray(plate_image)
         if img.ndim == 2:
             img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
@@ -289,6 +380,7 @@ class MotionDetector:
                 f"(the plate grid) or ({work_hw[0]}, {work_hw[1]}, 3) (its work_size)"
             )
         f = img if img.shape[:2] == work_hw else cv2.resize(img, self.work_size, interpolation=cv2.INTER_AREA)
+        refresh = not (self._light is not None and 0 < index - self._light[0] < self.light_every)
         if self.blur_frame:
             f = cv2.sepFilter2D(f, -1, self._blur_kernel, self._blur_kernel)  # GaussianBlur((5, 5), blur_px), a fifth faster
         valid = self._static_valid.copy()
@@ -301,6 +393,7 @@ class MotionDetector:
             else:
                 raise ValueError(f"frame {index}: valid_mask has shape {vm.shape}, expected {plate_hw} or {work_hw}")
             valid &= cv2.erode(vsmall.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        self._busy = False
         if not valid.any():
             return Blobs.empty(index, time_s)
         # uint8 from here on: the differences below are saturating subtractions
@@ -308,7 +401,6 @@ class MotionDetector:
         # The lighting (gain) and the noise level are re-estimated every few frames;
         # in between the last estimate is reused, moved by the frame's global shift
         # of the log ratio (exposure changes from one frame to the next).
-        refresh = not (self._light is not None and 0 < index - self._light[0] < self.light_every)
         fn = self._normalise(f, valid, index if refresh else None)
         bg = self._bg8
         # Two-way neighbourhood distance: the frame against the range of the background
@@ -316,11 +408,7 @@ class MotionDetector:
         # blur and sub-pixel misalignment at sharp edges (lane paint, kerbs) fall
         # inside both ranges; a vehicle falls outside at least one, also where a white
         # car crosses white paint.
-        k3 = np.ones((3, 3), np.uint8)
-        over = cv2.max(cv2.subtract(fn, self._bg_max), cv2.subtract(self._bg_min, fn))
-        over = cv2.max(over, cv2.max(cv2.subtract(bg, cv2.dilate(fn, k3)), cv2.subtract(cv2.erode(fn, k3), bg)))
-        c0, c1, c2 = cv2.split(over)
-        diff = cv2.bitwise_and(cv2.max(cv2.max(c0, c1), c2), valid.view(np.uint8) * np.uint8(255))
+        diff = _two_way(fn, bg, self._bg_min, self._bg_max, valid)
         if refresh or self._thresholds is None:
             hi = np.maximum(self.k_sigma * self._noise_map(diff, valid), self.min_diff)
             lo = self.low_ratio * hi
@@ -332,8 +420,175 @@ class MotionDetector:
         self._fn = fn  # the cuts between cores look at the frame itself along a cut line
         self._valid_now = valid
         tiles = self._segment(diff, hi8, lo8)
+        self._busy = self._tile_fraction(tiles) > self.max_tile_fraction
         blobs = self._measure(tiles, fn, bg, valid, lo, index, time_s)
         return blobs
+
+    # -- the tile path -------------------------------------------------------
+
+    def _tile_fraction(self, tiles: list[tuple[int, int, np.ndarray, np.ndarray]]) -> float:
+        """Share of the work grid in the padded boxes around this frame's seeded components."""
+        return sum(t[2].size for t in tiles) / float(self.work_size[0] * self.work_size[1])
+
+    def _detect_source(self, src: "WorkSource", index: int, time_s: float) -> Blobs:
+        """:meth:`detect` on a frame that warps parts of itself onto the work grid on request.
+
+        A frame whose lighting is re-estimated (and one after a busy frame) is warped
+        whole. Otherwise a coarse difference at half the work resolution (against a
+        3x3 range of the background, at half the growing threshold) picks candidate
+        boxes, joined by the boxes of last frame's blobs and ghosts; only those are
+        warped and differenced at full work resolution, the rest of the difference is
+        0. The result is the whole-frame one as long as every seeded component lies,
+        with the margin that the later steps read around it, inside the boxes; when
+        one does not (a vehicle reaching a box's edge), the frame is warped whole.
+        """
+        refresh = not (self._light is not None and 0 < index - self._light[0] < self.light_every)
+        if refresh or self._thresholds is None:
+            img, vm = src.full()
+            return self._detect_image(img, index, time_s, vm)
+        coarse = src.coarse()  # the lighting's shift is measured on it, on either path
+        if self._busy or not self.tile_path:
+            img, vm = src.full()
+            return self._detect_image(img, index, time_s, vm)
+        ww, wh = self.work_size
+        valid = self._static_valid & cv2.erode(src.valid().view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+        if not valid.any():
+            return Blobs.empty(index, time_s)
+        shift = self._shift_from_coarse(coarse, valid)
+        if shift is None:
+            img, vm = src.full()
+            return self._detect_image(img, index, time_s, vm)
+        inv = self._inv_for(shift)
+        boxes = self._candidate_boxes(coarse, valid, shift)
+        if boxes is None:
+            img, vm = src.full()
+            return self._detect_image(img, index, time_s, vm)
+        hi8, lo8, lo = self._thresholds
+        diff = np.zeros((wh, ww), np.uint8)
+        fn = np.zeros((wh, ww, 3), np.uint8)
+        inner: list[tuple[int, int, int, int]] = []
+        self._fn = fn
+        self._valid_now = valid
+        for _ in range(4):
+            inner += self._difference_boxes(src, boxes, inv, valid, diff, fn)
+            tiles = self._segment(diff, hi8, lo8, inside=inner)
+            if tiles is not None:
+                break
+            # a seeded component reaches past the boxes (a vehicle partly seen by the coarse
+            # difference): difference around it too
+            a0, b0, a1, b1 = self._miss
+            mg = self._source_margin
+            boxes = [(max(0, a0 - mg), max(0, b0 - mg), min(ww, a1 + mg), min(wh, b1 + mg))]
+        else:
+            img, vm = src.full()
+            return self._detect_image(img, index, time_s, vm)
+        self._busy = self._tile_fraction(tiles) > self.max_tile_fraction
+        return self._measure(tiles, fn, self._bg8, valid, lo, index, time_s)
+
+    def _difference_boxes(
+        self, src: "WorkSource", boxes: list[tuple[int, int, int, int]], inv: np.ndarray, valid: np.ndarray, diff: np.ndarray, fn: np.ndarray
+    ) -> list[tuple[int, int, int, int]]:
+        """Write the difference and the normalised frame of the work grid in ``boxes`` into ``diff`` and ``fn``; the boxes where they are exact."""
+        ww, wh = self.work_size
+        m = 3  # the blur reads 2 px of the warped frame, the two-way distance 1 px of the blurred one
+        inner = []
+        for x0, y0, x1, y1 in boxes:
+            e0, f0, e1, f1 = max(0, x0 - m), max(0, y0 - m), min(ww, x1 + m), min(wh, y1 + m)
+            f = src.warp((e0, f0, e1, f1))
+            if self.blur_frame:
+                f = cv2.sepFilter2D(f, -1, self._blur_kernel, self._blur_kernel)
+            fnt = cv2.multiply(f, inv[f0:f1, e0:e1], dtype=cv2.CV_8U)
+            d = _two_way(fnt, self._bg8[f0:f1, e0:e1], self._bg_min[f0:f1, e0:e1], self._bg_max[f0:f1, e0:e1], valid[f0:f1, e0:e1])
+            # exact inside, m px in from an edge that is not the grid's
+            a0, b0 = (e0 if e0 == 0 else e0 + m), (f0 if f0 == 0 else f0 + m)
+            a1, b1 = (e1 if e1 == ww else e1 - m), (f1 if f1 == wh else f1 - m)
+            diff[b0:b1, a0:a1] = d[b0 - f0 : b1 - f0, a0 - e0 : a1 - e0]
+            fn[b0:b1, a0:a1] = fnt[b0 - f0 : b1 - f0, a0 - e0 : a1 - e0]
+            inner.append((a0, b0, a1, b1))
+        return inner
+
+    def _shift_from_coarse(self, coarse: np.ndarray, valid: np.ndarray) -> np.ndarray | None:
+        """The lighting shift of :meth:`_normalise` measured on the coarse image (None: too close to call).
+
+        The samples are the coarse pixels over the same cell centres (about the mean of
+        2 x 2 work pixels instead of one blurred pixel); most of them land in a
+        neighbouring code, but their median rounds as the whole frame's does unless the
+        share of samples at or below it is within ``shift_margin`` of a half (then the
+        whole frame is warped, and its own samples decide).
+        """
+        k = self._gk
+        a = (k // 2) // 2
+        d = self._ratio_shift_samples(coarse[a::k, a::k], valid)
+        if not d.shape[0]:
+            return np.zeros(3, np.int16)
+        m = np.round(np.median(d, axis=0)).astype(np.int16)
+        below = (d <= m - 1).mean(axis=0)
+        upto = (d <= m).mean(axis=0)
+        if np.any(np.minimum(0.5 - below, upto - 0.5) < self.shift_margin):
+            return None
+        return m
+
+    def _candidate_boxes(self, coarse: np.ndarray, valid: np.ndarray, shift: np.ndarray) -> list[tuple[int, int, int, int]] | None:
+        """Work-grid boxes ``(x0, y0, x1, y1)`` to difference at full resolution (None: too much of the grid)."""
+        ww, wh = self.work_size
+        hc, wc = coarse.shape[:2]
+        if self._coarse_bg is None or self._coarse_bg[0].shape[:2] != (hc, wc):
+            cb = _halve(self._bg8, (wc, hc))
+            k3 = np.ones((3, 3), np.uint8)
+            self._coarse_bg = (cb, cv2.erode(cb, k3), cv2.dilate(cb, k3))
+        _, cmin, cmax = self._coarse_bg
+        thr = self._thresholds
+        _, code, _ = self._light
+        if self._coarse_inv is None or self._coarse_inv[0] is not code:
+            self._coarse_inv = (code, cv2.resize(cv2.LUT(code, _INV_GAIN), (wc, hc), interpolation=cv2.INTER_LINEAR))
+        inv_c = self._coarse_inv[1]
+        if shift.any():  # the shift of a code is a factor on the gain
+            inv_c = inv_c * np.exp(-shift.astype(np.float32) / np.float32(GAIN_CODE_SCALE))
+        if self._coarse_thr is None or self._coarse_thr[0] is not thr:
+            lo_c = cv2.erode(self._thresholds[1], np.ones((2, 2), np.uint8), anchor=(0, 0))
+            self._coarse_thr = (thr, np.ascontiguousarray(_pad_to(lo_c, 2 * hc, 2 * wc)[::2, ::2] // 2))
+        cf = cv2.multiply(coarse, inv_c, dtype=cv2.CV_8U)
+        # Both one-way range distances, the smaller: a thin line blurred differently in the
+        # frame and the background leaves one of them, a body wider than a coarse pixel both.
+        k3 = np.ones((3, 3), np.uint8)
+        cb = self._coarse_bg[0]
+        c0, c1, c2 = cv2.split(
+            cv2.min(
+                cv2.max(cv2.subtract(cf, cmax), cv2.subtract(cmin, cf)),
+                cv2.max(cv2.subtract(cb, cv2.dilate(cf, k3)), cv2.subtract(cv2.erode(cf, k3), cb)),
+            )
+        )
+        over = cv2.max(cv2.max(c0, c1), c2)
+        vc = _pad_to(valid.view(np.uint8), 2 * hc, 2 * wc)[::2, ::2]
+        cand = ((over > self._coarse_thr[1]) & (vc > 0)).view(np.uint8)
+        mg = self._source_margin
+        boxes = []
+        if cand.any():
+            # boxed on cells of 4 x 4 coarse pixels (a cell is set when any of its pixels is)
+            r = 4
+            gw, gh = -(-wc // r), -(-hc // r)
+            padded = cv2.copyMakeBorder(cand, 0, gh * r - hc, 0, gw * r - wc, cv2.BORDER_CONSTANT, value=0)
+            cells = cv2.resize(cv2.dilate(padded, np.ones((r, r), np.uint8), anchor=(0, 0)), (gw, gh), interpolation=cv2.INTER_NEAREST)
+            _, _, stats, _ = cv2.connectedComponentsWithStats(cells, connectivity=8)
+            s = 2 * r
+            for x, y, w, h in stats[1:, :4].tolist():
+                boxes.append((s * x - mg, s * y - mg, s * (x + w) + mg, s * (y + h) + mg))
+        # where blobs, shadows and ghosts were last frame, whatever the coarse difference says now
+        mt = mg + self._travel_px
+        for x0, y0, x1, y1, *_ in self._passed + self._rejected:
+            boxes.append((x0 - mt, y0 - mt, x1 + mt, y1 + mt))
+        t = self._travel_px + 2
+        for x0, y0, x1, y1 in self._seeded_boxes:
+            boxes.append((x0 - t, y0 - t, x1 + t, y1 + t))
+        for g, _ in self._ghost_hist:
+            ys, xs = np.nonzero(g)
+            if xs.size:
+                boxes.append((int(xs.min()) - mt, int(ys.min()) - mt, int(xs.max()) + 1 + mt, int(ys.max()) + 1 + mt))
+        boxes = [(max(0, a), max(0, b), min(ww, c), min(wh, d)) for a, b, c, d in boxes]
+        boxes = _merge_boxes([b for b in boxes if b[2] > b[0] and b[3] > b[1]])
+        if sum((c - a) * (d - b) for a, b, c, d in boxes) > self.max_tile_fraction * ww * wh:
+            return None
+        return boxes
 
     # -- steps ---------------------------------------------------------------
 
@@ -364,18 +619,36 @@ class MotionDetector:
             inv = self._from_gain_grid(cv2.LUT(code, _INV_GAIN))
             self._light = (int(refresh_index or 0), code, inv)
         else:
-            _, code, inv = self._light
             # the frame's log ratio at the centres of every other gain-grid cell, against the remembered gain
             k = self._gk
-            fs, bs, vs = f[k // 2 :: 2 * k, k // 2 :: 2 * k], self._bg8[k // 2 :: 2 * k, k // 2 :: 2 * k], valid[k // 2 :: 2 * k, k // 2 :: 2 * k]
-            last = code[::2, ::2]
-            h, w = min(fs.shape[0], last.shape[0]), min(fs.shape[1], last.shape[1])
-            vs = vs[:h, :w]
-            d = ratio_code(fs[:h, :w], bs[:h, :w])[vs].astype(np.int16) - last[:h, :w][vs].astype(np.int16)  # (n, 3)
+            d = self._ratio_shift_samples(f[k // 2 :: 2 * k, k // 2 :: 2 * k], valid)
             shift = np.round(np.median(d, axis=0)).astype(np.int16) if d.shape[0] else np.zeros(3, np.int16)
-            if shift.any():
-                inv = self._from_gain_grid(cv2.LUT(np.clip(code.astype(np.int16) + shift, 0, 255).astype(np.uint8), _INV_GAIN))
+            inv = self._inv_for(shift)
         return cv2.multiply(f, inv, dtype=cv2.CV_8U)
+
+    def _ratio_shift_samples(self, fs: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """``(n, 3)`` int16: the frame's ratio code at the centres of every other gain cell minus the remembered code.
+
+        ``fs`` holds the frame's values there (``(rows, cols, 3)`` uint8, one per cell centre).
+        """
+        _, code, _ = self._light
+        k = self._gk
+        bs, vs = self._bg8[k // 2 :: 2 * k, k // 2 :: 2 * k], valid[k // 2 :: 2 * k, k // 2 :: 2 * k]
+        last = code[::2, ::2]
+        h = min(fs.shape[0], bs.shape[0], last.shape[0])
+        w = min(fs.shape[1], bs.shape[1], last.shape[1])
+        vs = vs[:h, :w]
+        return ratio_code(np.ascontiguousarray(fs[:h, :w]), np.ascontiguousarray(bs[:h, :w]))[vs].astype(np.int16) - last[:h, :w][vs].astype(np.int16)
+
+    def _inv_for(self, shift: np.ndarray) -> np.ndarray:
+        """1 / gain on the work grid for the remembered gain code moved by ``shift`` (3 ints)."""
+        _, code, inv = self._light
+        if self._shifted is not None and self._shifted[0] is code and self._shifted[1] == tuple(shift.tolist()):
+            return self._shifted[2]
+        if shift.any():
+            inv = self._from_gain_grid(cv2.LUT(np.clip(code.astype(np.int16) + shift, 0, 255).astype(np.uint8), _INV_GAIN))
+        self._shifted = (code, tuple(shift.tolist()), inv)
+        return inv
 
     def _noise_map(self, diff: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """Robust local noise level of the difference (1.4826 x local median), same grid.
@@ -393,12 +666,16 @@ class MotionDetector:
         med = cv2.medianBlur(code, k) if k >= 3 else code
         return self._from_gain_grid(med.astype(np.float32) * np.float32(1.4826 / 8.0))
 
-    def _segment(self, diff: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
+    def _segment(
+        self, diff: np.ndarray, hi: np.ndarray, lo: np.ndarray, inside: list[tuple[int, int, int, int]] | None = None
+    ) -> list[tuple[int, int, np.ndarray, np.ndarray]] | None:
         """Foreground as tiles ``(x0, y0, fg, whole)``: uint8 masks of the work grid from ``(x0, y0)``,
         after and before the cuts between cores.
 
         ``diff``, ``hi`` and ``lo`` are uint8 maps of the work grid (difference, seed and
-        growing thresholds).
+        growing thresholds). With ``inside`` (boxes ``(x0, y0, x1, y1)`` where ``diff`` is
+        known; 0 elsewhere), None when a seeded component with the margin the later
+        steps read around it is not within one of them.
 
         Hysteresis is global (components of ``diff > lo`` holding a pixel above
         ``hi``); the rest (hole filling, the opening, the cuts between cores) is done
@@ -409,6 +686,7 @@ class MotionDetector:
         low = cv2.morphologyEx(low, cv2.MORPH_CLOSE, self._close)
         self._low = low
         self._cores = np.zeros(diff.shape, bool)
+        self._seeded_boxes = []
         n, lab = cv2.connectedComponents(low, connectivity=8)
         if n <= 1:
             return []
@@ -435,6 +713,18 @@ class MotionDetector:
             (max(0, x * r - pad), max(0, y * r - pad), min(W, (x + w) * r + r + pad), min(H, (y + h) * r + r + pad))
             for x, y, w, h in stats_c[np.flatnonzero(hit), :4].tolist()
         ]
+        # every seeded component with the margin the later steps read around it (the tile
+        # path differences there next frame, whatever the coarse difference says)
+        mg = self._read_margin
+        self._seeded_boxes = [
+            (max(0, x * r - mg), max(0, y * r - mg), min(W, (x + w) * r + r + mg), min(H, (y + h) * r + r + mg))
+            for x, y, w, h in stats_c[np.flatnonzero(hit), :4].tolist()
+        ]
+        if inside is not None:
+            for a0, b0, a1, b1 in self._seeded_boxes:
+                if not any(c0 <= a0 and d0 <= b0 and a1 <= c1 and b1 <= d1 for c0, d0, c1, d1 in inside):
+                    self._miss = (a0, b0, a1, b1)
+                    return None
         tiles = []
         for x0, y0, x1, y1 in _merge_boxes(boxes):
             fg = seeded[lab[y0:y1, x0:x1]].astype(np.uint8)
@@ -838,6 +1128,7 @@ class MotionDetector:
         self._bg8 = np.clip(self._bg + 0.5, 0, 255).astype(np.uint8)
         self._bg_min = cv2.erode(self._bg8, k)
         self._bg_max = cv2.dilate(self._bg8, k)
+        self._coarse_bg = None
 
     def _absorb(self, ghosts: list[np.ndarray], fn: np.ndarray) -> None:
         """Count consecutive sightings of each ghost; write persistent ones into the background."""

@@ -84,23 +84,50 @@ class PlanarFrame(Frame):
         u, v = (_fit(cv2.resize(c, (c.shape[1] * 2, c.shape[0] * 2), interpolation=cv2.INTER_LINEAR), h, w) for c in self.chroma)
         return _ycc_to_bgr(self.image, u, v, self.full_range)
 
-    def reduced_bgr(self, k: int) -> np.ndarray:
+    def reduced_bgr(self, k: int, region: tuple[int, int, int, int] | None = None) -> np.ndarray:
         """``(H // k, W // k, 3)`` uint8 BGR, area-averaged over ``k x k`` blocks.
 
         The planes are reduced first (luma by ``k``, the half-size chroma by
         ``k / 2``, so both land on the reduced grid) and then converted, which equals
         converting and then reducing up to rounding (the conversion is affine) at a
         fraction of the cost. ``k`` must be 1 or even.
+
+        With ``region`` ``(x0, y0, x1, y1)`` on the reduced grid (x1, y1 exclusive) only
+        that part is made: the same pixels as that crop of the whole reduction, as
+        every block and every conversion is local.
         """
         if k == 1:
-            return self.to_bgr()
-        if k < 1 or k % 2:
-            raise ValueError(f"frame {self.index}: reduced_bgr needs k = 1 or an even k, got {k}")
-        y = area_reduce(self.image, k)
-        hs, ws = y.shape
+            whole = self.to_bgr()
+            if region is None:
+                return whole
+            x0, y0, x1, y1 = self._check_region(1, region)
+            return np.ascontiguousarray(whole[y0:y1, x0:x1])
+        return self.planes_to_bgr(*self.reduced_planes(k, region))
+
+    def reduced_planes(self, k: int, region: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The planes of :meth:`reduced_bgr` before the conversion: ``(Y, U, V)``, each ``(H // k, W // k)`` uint8 (``k`` even)."""
+        if k < 2 or k % 2:
+            raise ValueError(f"frame {self.index}: reduced_planes needs an even k, got {k}")
+        x0, y0, x1, y1 = self._check_region(k, region)
+        y = area_reduce(self.image[y0 * k : y1 * k, x0 * k : x1 * k], k)
         m = k // 2
-        u, v = (_fit(area_reduce(c[: hs * m, : ws * m], m), hs, ws) for c in self.chroma)
+        u, v = (_fit(area_reduce(c[y0 * m : y1 * m, x0 * m : x1 * m], m), y1 - y0, x1 - x0) for c in self.chroma)
+        return y, u, v
+
+    def planes_to_bgr(self, y: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Planes of one size in this frame's coding (studio or full range) -> ``(h, w, 3)`` uint8 BGR."""
         return _ycc_to_bgr(y, u, v, self.full_range)
+
+    def _check_region(self, k: int, region: tuple[int, int, int, int] | None) -> tuple[int, int, int, int]:
+        if k < 1 or (k > 1 and k % 2):
+            raise ValueError(f"frame {self.index}: reduced_bgr needs k = 1 or an even k, got {k}")
+        hs, ws = self.image.shape[0] // k, self.image.shape[1] // k
+        if region is None:
+            return 0, 0, ws, hs
+        x0, y0, x1, y1 = (int(v) for v in region)
+        if not (0 <= x0 < x1 <= ws and 0 <= y0 < y1 <= hs):
+            raise ValueError(f"frame {self.index}: region {region} is not inside the {ws}x{hs} reduced grid")
+        return x0, y0, x1, y1
 
 
 def _fit(plane: np.ndarray, h: int, w: int) -> np.ndarray:

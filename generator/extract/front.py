@@ -101,13 +101,6 @@ def _bgr(frame: Frame) -> np.ndarray:
     return frame.image if frame.image.ndim == 3 else cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR)
 
 
-def _reduced_bgr(frame: Frame, k: int) -> np.ndarray:
-    """The frame area-reduced by the integer ``k``, ``(H // k, W // k, 3)`` uint8 BGR."""
-    if isinstance(frame, PlanarFrame) and (k == 1 or k % 2 == 0):
-        return frame.reduced_bgr(k)
-    return area_reduce(_bgr(frame), k)
-
-
 # -- inputs -------------------------------------------------------------------
 
 
@@ -215,29 +208,110 @@ def _moving_mask(blobs: Blobs, det: MotionDetector, grow_px: int) -> np.ndarray 
     return m
 
 
-def _warp_to_work(frame: Frame, reg: Registration, det: MotionDetector) -> tuple[np.ndarray, np.ndarray]:
-    """The frame resampled straight onto the detector's downscaled plate grid, and its coverage there.
+class _WorkWarp:
+    """One registered frame, resampled on request onto the detector's work grid or parts of it.
 
     The frame is first reduced by area averaging to about the work scale (no
     aliasing; for planar frames the planes are reduced before the colour
     conversion), then warped; both are far cheaper than a full-resolution warp.
+    A part is reduced and warped from the part of the frame it needs only (the
+    homography composed with the two translations): the same pixels as that crop
+    of the whole warp, up to a grey level where OpenCV rounds a coordinate the
+    other way.
     """
-    h, w = frame.image.shape[:2]
-    ww, wh = det.work_size
-    S_work = np.diag([ww / det.plate_size[0], wh / det.plate_size[1], 1.0])
-    # an integer reduction (fast area averaging) to no less than the work scale
-    k = max(1, int(np.floor(1.0 / max(S_work[0, 0], S_work[1, 1]))))
-    small = _reduced_bgr(frame, k)
-    # pixel centres: full = k * small + (k - 1) / 2
-    S_frame = np.array([[1.0 / k, 0, -(k - 1) / (2.0 * k)], [0, 1.0 / k, -(k - 1) / (2.0 * k)], [0, 0, 1.0]])
-    H = S_work @ reg.H_plate_from_frame @ np.linalg.inv(S_frame)
-    work = cv2.warpPerspective(small, H, (ww, wh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    sh, sw = small.shape[:2]
-    corners = np.array([[2, 2], [sw - 3, 2], [sw - 3, sh - 3], [2, sh - 3]], float)  # off the blended border
-    q = cv2.perspectiveTransform(corners.reshape(-1, 1, 2), H).reshape(-1, 2)
-    valid = np.zeros((wh, ww), np.uint8)
-    cv2.fillConvexPoly(valid, np.round(q * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
-    return work, valid.astype(bool)
+
+    def __init__(self, frame: Frame, reg: Registration, det: MotionDetector):
+        self.frame = frame
+        h, w = frame.image.shape[:2]
+        self.work_size = ww, wh = det.work_size
+        S_work = np.diag([ww / det.plate_size[0], wh / det.plate_size[1], 1.0])
+        # an integer reduction (fast area averaging) to no less than the work scale
+        k = max(1, int(np.floor(1.0 / max(S_work[0, 0], S_work[1, 1]))))
+        self.k = k
+        self.small_size = (w // k, h // k)
+        # pixel centres: full = k * small + (k - 1) / 2
+        S_frame = np.array([[1.0 / k, 0, -(k - 1) / (2.0 * k)], [0, 1.0 / k, -(k - 1) / (2.0 * k)], [0, 0, 1.0]])
+        self.H = S_work @ reg.H_plate_from_frame @ np.linalg.inv(S_frame)  # work <- reduced frame
+        self._small: np.ndarray | None = None
+        self._planes_k: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def _planar(self) -> bool:
+        return isinstance(self.frame, PlanarFrame) and self.k % 2 == 0
+
+    def _planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The planes reduced by ``k`` (planar frames, even ``k``), made once."""
+        if self._planes_k is None:
+            self._planes_k = self.frame.reduced_planes(self.k)
+        return self._planes_k
+
+    def _reduced(self, region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """The frame area-reduced by ``k`` (BGR), or the part ``region`` ``(x0, y0, x1, y1)`` of it."""
+        f, k = self.frame, self.k
+        if self._small is None:
+            if self._planar():
+                if region is not None:
+                    if self._planes_k is None:
+                        return f.reduced_bgr(k, region)
+                    x0, y0, x1, y1 = region
+                    return f.planes_to_bgr(*(p[y0:y1, x0:x1] for p in self._planes_k))
+                self._small = f.planes_to_bgr(*self._planes())
+            else:
+                self._small = area_reduce(_bgr(f), k)
+        if region is None:
+            return self._small
+        x0, y0, x1, y1 = region
+        return self._small[y0:y1, x0:x1]
+
+    def full(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(work image (wh, ww, 3) uint8, its coverage (wh, ww) bool)`` of the whole grid."""
+        small = self._reduced()
+        work = cv2.warpPerspective(small, self.H, self.work_size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        return work, self.valid()
+
+    def valid(self) -> np.ndarray:
+        """``(wh, ww)`` bool, the work pixels the frame covers (off its blended border)."""
+        sw, sh = self.small_size
+        ww, wh = self.work_size
+        corners = np.array([[2, 2], [sw - 3, 2], [sw - 3, sh - 3], [2, sh - 3]], float)
+        q = cv2.perspectiveTransform(corners.reshape(-1, 1, 2), self.H).reshape(-1, 2)
+        valid = np.zeros((wh, ww), np.uint8)
+        cv2.fillConvexPoly(valid, np.round(q * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+        return valid.view(bool)
+
+    def warp(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """``(y1 - y0, x1 - x0, 3)`` uint8: the work-grid rectangle ``(x0, y0, x1, y1)`` (x1, y1 exclusive)."""
+        x0, y0, x1, y1 = box
+        sw, sh = self.small_size
+        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float).reshape(-1, 1, 2)
+        q = cv2.perspectiveTransform(corners, np.linalg.inv(self.H)).reshape(-1, 2)
+        # the frame pixels the bilinear samples read, and 2 more
+        a0, b0 = max(0, int(np.floor(q[:, 0].min())) - 2), max(0, int(np.floor(q[:, 1].min())) - 2)
+        a1, b1 = min(sw, int(np.ceil(q[:, 0].max())) + 3), min(sh, int(np.ceil(q[:, 1].max())) + 3)
+        if a1 <= a0 or b1 <= b0:
+            return np.zeros((y1 - y0, x1 - x0, 3), np.uint8)
+        src = self._reduced((a0, b0, a1, b1))
+        Ht = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]]) @ self.H @ np.array([[1.0, 0, a0], [0, 1.0, b0], [0, 0, 1.0]])
+        return cv2.warpPerspective(src, Ht, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+    def coarse(self) -> np.ndarray:
+        """``(ceil(wh / 2), ceil(ww / 2), 3)`` uint8: the frame at half the work resolution, pixel ``i`` over work pixels ``2i, 2i + 1``."""
+        ww, wh = self.work_size
+        if self._planar():
+            # the planes of the work image halved, then converted: the same whether the
+            # whole frame was warped or not
+            small2 = self.frame.planes_to_bgr(*(area_reduce(p, 2) for p in self._planes()))
+        else:
+            # the colour conversion of the whole-frame path (the decoder's for k = 1)
+            small2 = area_reduce(self._reduced(), 2)
+        # reduced-frame pixel = 2 * halved pixel + 0.5; work pixel = 2 * coarse pixel + 0.5
+        B = np.array([[2.0, 0, 0.5], [0, 2.0, 0.5], [0, 0, 1.0]])
+        Hc = np.linalg.inv(B) @ self.H @ B
+        return cv2.warpPerspective(small2, Hc, ((ww + 1) // 2, (wh + 1) // 2), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+
+def _warp_to_work(frame: Frame, reg: Registration, det: MotionDetector) -> tuple[np.ndarray, np.ndarray]:
+    """The frame resampled straight onto the detector's downscaled plate grid, and its coverage there."""
+    return _WorkWarp(frame, reg, det).full()
 
 
 def _register_and_detect(frame: Frame, stab: Stabilizer, det: MotionDetector, moving: np.ndarray | None) -> tuple[Registration, Blobs | None]:
@@ -248,8 +322,8 @@ def _register_and_detect(frame: Frame, stab: Stabilizer, det: MotionDetector, mo
     reg = stab.estimate(frame, moving, reduced=reduced)
     if not reg.ok:
         return reg, None
-    work_image, work_valid = _warp_to_work(frame, reg, det)
-    return reg, det.detect(work_image, frame.index, frame.time_s, work_valid)
+    # the detector warps the whole frame or only the parts around candidates
+    return reg, det.detect(_WorkWarp(frame, reg, det), frame.index, frame.time_s)
 
 
 def _check_bad(bad: list[tuple[int, float, str]], limit: float, video: Path, seen: int) -> None:

@@ -302,3 +302,76 @@ def test_a_failed_ground_test_is_repeated_only_for_a_blob_that_stays_put():
     assert det._rejected_entry((100, 50, 140, 70), 660) is None  # its area changed: something came out of it
     det._rejected = [(100, 50, 140, 70, 3, 600)]
     assert det._rejected_entry((100, 50, 140, 70), 600) is None  # the verdict is kept 3 frames at most
+
+
+class _PlateSource:
+    """A frame already on the plate grid that hands the detector its work grid whole or in parts (as front's does)."""
+
+    def __init__(self, frame, det):
+        self.work = cv2.resize(frame, det.work_size, interpolation=cv2.INTER_AREA)
+        self.boxes = []
+
+    def full(self):
+        self.boxes.append(None)
+        return self.work, np.ones(self.work.shape[:2], bool)
+
+    def valid(self):
+        return np.ones(self.work.shape[:2], bool)
+
+    def warp(self, box):
+        x0, y0, x1, y1 = box
+        self.boxes.append(box)
+        return self.work[y0:y1, x0:x1].copy()
+
+    def coarse(self):
+        h, w = self.work.shape[:2]
+        pad = cv2.copyMakeBorder(self.work, 0, h % 2, 0, w % 2, cv2.BORDER_REPLICATE)
+        return cv2.resize(pad, ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA)
+
+
+def _same(a, b):
+    return len(a) == len(b) and np.array_equal(a.boxes_xyxy, b.boxes_xyxy) and all(np.array_equal(x, y) for x, y in zip(a.masks, b.masks))
+
+
+def test_tile_path_gives_the_blobs_of_the_whole_grid_and_finds_a_car_that_appears():
+    plate = _road(5)
+    rng = np.random.default_rng(21)
+    whole, tiles = _detector(plate, tile_path=False), _detector(plate)
+    n_parts = 0
+    for k in range(9):
+        frame = plate.copy()
+        _car(frame, (150 + 9 * k, 120), 4.5, 1.8, 5, (215, 215, 220))
+        _car(frame, (600 - 7 * k, 350), 12.0, 2.5, -3, (60, 60, 150))
+        if k >= 4:  # appears in the middle of the road, far from anything seen before, between lighting estimates
+            _car(frame, (420, 60), 4.5, 1.8, 90, (40, 130, 40))
+        frame = _noisy(frame, rng)
+        src = _PlateSource(frame, tiles)
+        a, b = whole.detect(src.work, k, k / 10), tiles.detect(src, k, k / 10)
+        assert _same(a, b), k
+        assert len(b) == (3 if k >= 4 else 2), k
+        if k % 3:  # between lighting estimates: parts only, far less than the grid
+            assert None not in src.boxes and src.boxes, k
+            ww, wh = tiles.work_size
+            assert sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in src.boxes) < 0.5 * ww * wh, k
+            n_parts += 1
+        else:
+            assert src.boxes == [None], k
+    assert n_parts == 6
+    assert any(abs(c[0] - 420) < 5 and abs(c[1] - 60) < 5 for c in _centres(b))
+
+
+def test_tile_path_leaves_for_the_whole_grid_on_a_busy_frame():
+    plate = _road(6)
+    rng = np.random.default_rng(22)
+    whole, tiles = _detector(plate, tile_path=False), _detector(plate, max_tile_fraction=0.1)
+    for k in range(3):
+        frame = plate.copy()
+        for j in range(6):
+            _car(frame, (80 + 120 * j + 5 * k, 120 + 40 * (j % 3)), 4.5, 1.8, 0, (215, 215, 220))
+        frame = _noisy(frame, rng)
+        src = _PlateSource(frame, tiles)
+        a, b = whole.detect(src.work, k, 0.0), tiles.detect(src, k, 0.0)
+        assert _same(a, b) and len(b) == 6, k
+        assert None in src.boxes, k  # too much of the grid in candidates: warped whole
+    with pytest.raises(ValueError, match="max_tile_fraction"):
+        _detector(plate, max_tile_fraction=1.5)

@@ -140,6 +140,20 @@ def test_planar_frames_convert_like_the_decoder(tmp_path):
         p.reduced_bgr(3)
 
 
+def test_a_region_of_the_reduced_frame_is_that_crop_of_the_whole(tmp_path):
+    video = _write_smooth_video(tmp_path / "smooth.mp4", size=(162, 98))  # odd chroma planes: 81 x 49
+    p = list(FrameSource(video, planes=True))[1]
+    own = PlanarFrame(p.index, p.time_s, p.image, p.chroma, p.full_range)
+    for frame, k in ((own, 2), (own, 4), (p, 1)):
+        whole = frame.reduced_bgr(k)
+        h, w = whole.shape[:2]
+        for x0, y0, x1, y1 in ((0, 0, w, h), (3, 5, 17, 11), (w - 7, h - 4, w, h), (0, h - 1, 1, h)):
+            part = frame.reduced_bgr(k, (x0, y0, x1, y1))
+            assert np.array_equal(part, whole[y0:y1, x0:x1]), (k, x0, y0, x1, y1)
+    with pytest.raises(ValueError, match="region"):
+        own.reduced_bgr(2, (0, 0, 200, 10))
+
+
 def test_area_reduce_is_the_block_mean():
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, (37, 50, 3)).astype(np.float32)

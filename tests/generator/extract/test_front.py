@@ -120,6 +120,35 @@ def test_stream_yields_plate_images_on_demand(capture):
     assert road.mean() > 0.9
 
 
+@pytest.mark.parametrize("work_px_per_m", [8.0, 2.5])  # the frame reduced by k = 1 (decoder's colour) and k = 4 (planes)
+def test_parts_of_the_work_grid_are_the_whole_warp_cropped(capture, work_px_per_m):
+    from truebox.generator.extract.background import BackgroundModel
+    from truebox.generator.extract.detect import MotionDetector
+    from truebox.generator.extract.front import _WorkWarp
+
+    spec_path, _, _ = capture
+    spec = load_spec(spec_path)
+    d = list(iter_detections(spec, progress=False, end_s=0.15))[1]
+    plate = cv2.imread(str(spec_path.parent / "plate.png"))
+    det = MotionDetector(BackgroundModel.from_plate(plate), spec.ground.ground_map(), spec.vehicles.classes, work_px_per_m=work_px_per_m)
+    src = _WorkWarp(d.frame, d.registration, det)
+    assert src.k == (1 if work_px_per_m == 8.0 else 4)
+    whole, valid = src.full()
+    ww, wh = det.work_size
+    assert whole.shape == (wh, ww, 3) and valid.shape == (wh, ww) and 0.8 < valid.mean() < 1.0
+    for box in ((0, 0, ww, wh), (5, 7, 41, 30), (ww - 13, wh - 9, ww, wh), (0, 3, 9, 4)):
+        x0, y0, x1, y1 = box
+        part = _WorkWarp(d.frame, d.registration, det).warp(box)
+        diff = np.abs(part.astype(int) - whole[y0:y1, x0:x1])
+        assert part.shape == (y1 - y0, x1 - x0, 3) and diff.max() <= 1 and (diff == 0).mean() > 0.99, box
+    coarse = src.coarse()
+    assert coarse.shape == ((wh + 1) // 2, (ww + 1) // 2, 3)
+    halved = cv2.resize(cv2.copyMakeBorder(whole, 0, wh % 2, 0, ww % 2, cv2.BORDER_REPLICATE), coarse.shape[1::-1], interpolation=cv2.INTER_AREA)
+    # on the same grid as the whole warp halved: a coarse pixel's shift would show
+    err = lambda dx, dy: np.abs(coarse[3 + dy : -3 + dy, 3 + dx : -3 + dx].astype(int) - halved[3:-3, 3:-3]).mean()
+    assert err(0, 0) < 0.6 * min(err(1, 0), err(0, 1), err(-1, 0), err(0, -1))
+
+
 def test_plate_size_that_does_not_match_the_video(tmp_path):
     spec_path, _, _ = _capture(tmp_path / "small", plate_scale=0.25)
     with pytest.raises(ValueError, match=r"plate .*plate\.png is 120x72 px but video .*drone\.mp4 is 480x288"):
