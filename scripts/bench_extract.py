@@ -224,8 +224,11 @@ def stage_cpu(spec_path: Path, max_frames: int) -> dict[str, float]:
     """CPU milliseconds a frame (all threads of the process) of each front-half stage, frames decoded beforehand.
 
     Stages as the stream runs them (OpenCV single-threaded): ``decode`` (planes, the
-    decoder's default threads, opening the file included), ``stabilise``, ``warp`` (to
-    the detector's grid) and ``detect``; the first frame's set-up is left out of the last three.
+    decoder's default threads, opening the file included), ``stabilise`` and
+    ``warp+detect`` (the detector warps the frame onto its grid, whole or the boxes of
+    its tile path); the first frame's set-up is left out of the last two.
+    ``tile_frames`` is the share of frames the tile path took (the others were
+    warped whole: lighting estimates, busy frames, close calls).
     """
     import resource
 
@@ -246,7 +249,7 @@ def stage_cpu(spec_path: Path, max_frames: int) -> dict[str, float]:
         frames.append(f)
         if len(frames) >= max_frames:
             break
-    out = {"decode": (cpu() - c0) / len(frames), "stabilise": 0.0, "warp": 0.0, "detect": 0.0}
+    out = {"decode": (cpu() - c0) / len(frames), "stabilise": 0.0, "warp+detect": 0.0}
     background = front.BackgroundModel.from_plate(front.load_plate(spec.drone.background))
     stab = front.Stabilizer(background.image, roi=spec.drone.roi)
     det = front.MotionDetector(background, spec.ground.ground_map(), spec.vehicles.classes, roi=spec.drone.roi)
@@ -254,24 +257,33 @@ def stage_cpu(spec_path: Path, max_frames: int) -> dict[str, float]:
     moving = None
     old = cv2.getNumThreads()
     cv2.setNumThreads(1)
+    whole = 0
+    full = front._WorkWarp.full
+
+    def counted(self):
+        nonlocal whole
+        whole += 1
+        return full(self)
+
+    front._WorkWarp.full = counted
     try:
         for i, f in enumerate(frames):
             a = cpu()
             reg = stab.estimate(f, moving)
             b = cpu()
-            work, valid = front._warp_to_work(f, reg, det)
+            blobs = det.detect(front._WorkWarp(f, reg, det), f.index, f.time_s)
             c = cpu()
-            blobs = det.detect(work, f.index, f.time_s, valid)
-            d = cpu()
             moving = front._moving_mask(blobs, det, grow)
             if i:
                 out["stabilise"] += b - a
-                out["warp"] += c - b
-                out["detect"] += d - c
+                out["warp+detect"] += c - b
     finally:
         cv2.setNumThreads(old)
+        front._WorkWarp.full = full
     n = max(1, len(frames) - 1)
-    return {k: 1e3 * (v if k == "decode" else v / n) for k, v in out.items()}
+    res = {k: 1e3 * (v if k == "decode" else v / n) for k, v in out.items()}
+    res["tile_frames"] = 1.0 - whole / float(len(frames))
+    return res
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -328,7 +340,8 @@ def main(argv: list[str] | None = None) -> int:
     if runs:
         name, spec = runs[0]
         cpu = stage_cpu(Path(spec), min(args.speed_frames, 40))
-        print(f"CPU ms a frame on {name}: " + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()))
+        tiles = cpu.pop("tile_frames")
+        print(f"CPU ms a frame on {name}: " + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()) + f" (tile path on {100 * tiles:.0f} % of frames)")
         rounds = throughput(Path(spec), args.speed_frames, args.speed_repeats)
         for dec, dec_bgr, full in rounds:
             print(

@@ -29,6 +29,23 @@ per metre; from step 3 on only in padded tiles around the seeded components):
    ghost: the plate shows an object that has left. Ghosts are never reported, and
    one seen in ``ghost_frames`` consecutive frames is written into this detector's
    copy of the background.
+
+Given a :class:`WorkSource` (a frame that warps itself onto the work grid on
+request, as the front half hands it over), frames between lighting estimates take
+the tile path: a coarse difference at half the work resolution finds candidates
+(the smaller of the two one-way range distances, above half the growing
+threshold: a thin line blurred differently in frame and plate leaves one, a body
+both), boxes around them and around last frame's seeded components, blobs and
+ghosts are warped and differenced, and steps 3 to 5 run as before on a difference
+that is 0 elsewhere. Every seeded component must lie, with what steps 3 to 5 read
+around it, inside one box (one reaching past gets a box of its own and the frame
+is segmented again); the lighting's shift is taken from the coarse image only when
+its samples leave a clear margin from rounding the other way (else the whole frame
+is warped and its own samples decide); a frame whose boxes would cover too much of
+the grid is warped whole. What remains different is a part warped on its own
+(a grey level now and then, where OpenCV rounds a coordinate the other way): on
+the bench's 15 captures and 15 pinned 720p captures every blob came out as on the
+whole grid.
 """
 
 from __future__ import annotations

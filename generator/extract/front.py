@@ -5,6 +5,10 @@ runs in its own thread, a few frames ahead; memory does not grow with the video)
 :func:`detect_to_dir` writes ``registration.parquet`` and ``detections.parquet``
 (and optionally an overlay video) atomically: under temporary names first,
 renamed only when everything succeeded.
+
+Each registered frame goes to the detector as a :class:`_WorkWarp`, which
+resamples the frame onto the detector's grid whole or only the parts it asks for
+(the detector's tile path), from the planes reduced to about the work scale.
 """
 
 from __future__ import annotations
