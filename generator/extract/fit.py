@@ -152,6 +152,8 @@ class _Template:
         self.angle: float | None = None  # plate angle of the template's x axis at its last confident frame
         self.turned = 0.0  # how far (radians) the template turned over its confident frames
         self.heading_sum = 0j  # sum of exp(i * plate angle) over the frames in the coverage map
+        self.start: np.ndarray | None = None  # plate centre at the first frame of the coverage map
+        self.travel = 0.0  # farthest (plate px) the template moved from there over those frames
         self._build()
 
     def _build(self) -> None:
@@ -701,6 +703,9 @@ class OrientedBoxFitter:
         tpl.fg_sum += fg
         tpl.fg_count += 1
         tpl.heading_sum += np.exp(1j * a)
+        if tpl.start is None:
+            tpl.start = np.array(c, dtype=np.float64)
+        tpl.travel = max(tpl.travel, float(np.hypot(*(np.asarray(c) - tpl.start))))
         if bg is not None:
             flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
             im = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
@@ -747,7 +752,9 @@ class OrientedBoxFitter:
             # a vehicle that stood: no motion told its masks from the ground, the mean image still does
             shadowy = tpl.cand_sum >= 0.3 * tpl.fg_count
             coverage = np.where(_deviant(tpl.follow, tpl.fg_count, coverage) & ~shadowy, np.maximum(coverage, 1.0), coverage)
-        body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow, shadow_sides=sides, edge_slack_px=self.edge_slack_px)
+        # the masks reach past the body over plain ground (grown by morphology): a shadow band may start behind that rim
+        rim = self._rim(tpl, coverage) if shadow is not None else None
+        body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow, shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim)
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
@@ -767,7 +774,19 @@ class OrientedBoxFitter:
         if self.edge_slack_px > 4.0:  # the mask reaches past the shadow's soft outer edge: the outside starts there
             g = 2 * int(round(self.edge_slack_px - 4.0)) + 1
             outside = cv2.dilate(outside.astype(np.uint8), np.ones((g, g), np.uint8)).astype(bool)
-        return coverage, _attached_to_outside(shadow, outside)
+        return coverage, _attached_to_outside(shadow, outside | self._rim(tpl, coverage))
+
+    def _rim(self, tpl: _Template, coverage: np.ndarray) -> np.ndarray:
+        """The plain-ground rim of a template's coverage map (see :func:`_ground_rim`), ``(h, w)`` bool.
+
+        Only for a template that moved at least the rim's depth over the frames of its
+        map: the ground then slid under the rim, and a pixel whose mean is the ground's
+        is ground. A standing vehicle's map edge can be paint that matches the ground.
+        """
+        depth = self.edge_slack_px + 4.0
+        if tpl.travel < depth:
+            return np.zeros(coverage.shape, bool)
+        return _ground_rim(tpl.follow, tpl.fg_count, coverage, depth)
 
     def shadow_direction(self, min_tracks: int = 2, min_agreement: float = 0.6) -> np.ndarray | None:
         """Unit plate vector from a vehicle towards its cast shadow, voted over every track (None: no consensus).
@@ -804,7 +823,7 @@ class OrientedBoxFitter:
         return sun
 
 
-def _shadow_excess(core: np.ndarray, shadow: np.ndarray, skip: int = 4) -> tuple[float, float, float, float] | None:
+def _shadow_excess(core: np.ndarray, shadow: np.ndarray, skip: int = 4, lead: np.ndarray | None = None) -> tuple[float, float, float, float] | None:
     """Depth of the shadow band beyond what the opposite side shows, per side (low column, high column, low row, high row).
 
     See :func:`_trim_cast_shadow`. None when the map covers too little.
@@ -816,6 +835,7 @@ def _shadow_excess(core: np.ndarray, shadow: np.ndarray, skip: int = 4) -> tuple
     out = []
     for axis in (0, 1):
         c, sh = (core, shadow) if axis == 0 else (core.T, shadow.T)
+        ld = None if lead is None else (lead if axis == 0 else lead.T)
         lines = _central(rows if axis == 0 else cols)
         lo = np.zeros(lines.size)
         hi = np.zeros(lines.size)
@@ -823,7 +843,9 @@ def _shadow_excess(core: np.ndarray, shadow: np.ndarray, skip: int = 4) -> tuple
             on = np.flatnonzero(c[i])
             if on.size:
                 seg = sh[i, on[0] : on[-1] + 1]
-                lo[n], hi[n] = _edge_run(seg, skip), _edge_run(seg[::-1], skip)
+                lseg = None if ld is None else ld[i, on[0] : on[-1] + 1]
+                lo[n] = _edge_run(seg, skip, lseg)
+                hi[n] = _edge_run(seg[::-1], skip, None if lseg is None else lseg[::-1])
         d_lo, d_hi = float(np.median(lo)), float(np.median(hi))
         out += [max(d_lo - d_hi, 0.0), max(d_hi - d_lo, 0.0)]
     return tuple(out)
@@ -836,7 +858,8 @@ def _central(idx: np.ndarray) -> np.ndarray:
 
 
 def _trim_cast_shadow(
-    coverage: np.ndarray, shadow: np.ndarray, skip: int = 4, sides: tuple[bool, bool, bool, bool] = (True, True, True, True)
+    coverage: np.ndarray, shadow: np.ndarray, skip: int = 4, sides: tuple[bool, bool, bool, bool] = (True, True, True, True),
+    lead: np.ndarray | None = None,
 ) -> tuple[np.ndarray, tuple[bool, bool, bool, bool]]:
     """Remove a cast shadow from one end and one side of a body's coverage map.
 
@@ -858,18 +881,21 @@ def _trim_cast_shadow(
             that looks like shadow end to end is not cut away).
         sides: which sides may hold a shadow (low column, high column, low row, high
             row), e.g. those facing away from the capture's sun.
+        lead: ``(h, w)`` bool, plain ground at the map's edge: a band may begin
+            ``skip`` samples behind it (and is cut with it).
     Returns:
         ``(coverage, trimmed)``: the map with the shadow bands cleared, and which
         sides were cut, in the same order.
     """
     cov = np.asarray(coverage, dtype=np.float64).copy()
     core = cov >= 0.5
-    excess = _shadow_excess(core, shadow, skip)
+    excess = _shadow_excess(core, shadow, skip, lead)
     if excess is None:
         return cov, (False, False, False, False)
     trimmed = [False, False, False, False]
     for axis in (0, 1):  # 0: along the rows (column ends), 1: along the columns (row sides)
         c, sh = (core, shadow) if axis == 0 else (core.T, shadow.T)
+        ld = None if lead is None else (lead if axis == 0 else lead.T)
         target = cov if axis == 0 else cov.T  # a view: writes go to cov
         extent = np.flatnonzero(c.any(axis=0))
         cap = 0.3 * (extent[-1] - extent[0] + 1) if extent.size else 0.0
@@ -883,25 +909,28 @@ def _trim_cast_shadow(
                 if on.size == 0:
                     continue
                 seg = sh[n, on[0] : on[-1] + 1]
+                lseg = None if ld is None else ld[n, on[0] : on[-1] + 1]
                 if side == 0:
-                    cut = min(_edge_run(seg, skip), depth)
+                    cut = min(_edge_run(seg, skip, lseg), depth)
                     if cut:
                         target[n, : on[0] + cut] = 0.0
                 else:
-                    cut = min(_edge_run(seg[::-1], skip), depth)
+                    cut = min(_edge_run(seg[::-1], skip, None if lseg is None else lseg[::-1]), depth)
                     if cut:
                         target[n, on[-1] - cut + 1 :] = 0.0
     return cov, tuple(trimmed)
 
 
-def _edge_run(line: np.ndarray, skip: int = 4) -> int:
+def _edge_run(line: np.ndarray, skip: int = 4, lead: np.ndarray | None = None) -> int:
     """Depth of the run of True from the start of ``line``.
 
-    The run may begin up to ``skip`` samples in (a blurred or grown mask edge) and
+    The run may begin up to ``skip`` samples in (a blurred or grown mask edge), or
+    that far behind a leading run of ``lead`` (plain ground the mask grew over), and
     bridge gaps of up to ``skip`` samples (pixels the per-frame test missed).
     """
     on = np.flatnonzero(line)
-    if on.size == 0 or on[0] > skip:
+    start = skip if lead is None else skip + _edge_run(lead, skip)
+    if on.size == 0 or on[0] > start:
         return 0
     jumps = np.flatnonzero(np.diff(on) > skip + 1)
     last = on[jumps[0]] if jumps.size else on[-1]
@@ -959,6 +988,40 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
     return (var_b >= min_std**2) & (scaled | (corr >= 0.5 * (1.0 + min_corr) + 0.1))
 
 
+def _departure(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float, floor: float) -> tuple[np.ndarray, float] | None:
+    """Per-pixel departure of the mean image from the ground-gained mean background, and the ground's own level.
+
+    ``dev = |mean image - gain * mean background| / (gain * mean background)``;
+    the level is ``factor`` times its median over the pixels well outside the map
+    (at least ``floor``). None when too few pixels lie outside.
+    """
+    if n < 1:
+        return None
+    si, sb = sums[0] / n, sums[1] / n
+    far = coverage < 0.02
+    if far.sum() < 50:
+        return None
+    gain = _ground_gain(si, sb, coverage)
+    dev = np.abs(si - gain * sb) / np.maximum(gain * sb, 4.0)
+    return dev, max(floor, factor * float(np.median(dev[far])))
+
+
+def _ground_rim(sums: np.ndarray, n: int, coverage: np.ndarray, depth_px: float, factor: float = 4.0, floor: float = 0.08) -> np.ndarray:
+    """Pixels of the map within ``depth_px`` of its edge whose mean image is the ground's, reachable from outside through such pixels.
+
+    Over many frames the mean image of plain ground (sliding under a moving
+    vehicle or not) is the gained background; a body's paint, or its shadow,
+    departs from it. ``(h, w)`` bool.
+    """
+    got = _departure(sums, n, coverage, factor, floor)
+    core = (coverage >= 0.5).astype(np.uint8)
+    if got is None or core.sum() < 3:
+        return np.zeros(coverage.shape, bool)
+    dev, level = got
+    near = cv2.distanceTransform(core, cv2.DIST_L2, 3) <= depth_px
+    return _attached_to_outside((dev <= level) & near & core.astype(bool), coverage < 0.5)
+
+
 def _deviant(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float = 4.0, floor: float = 0.08) -> np.ndarray:
     """Pixels of a template where the mean image departs from the mean background, inside the coverage map's hull.
 
@@ -976,15 +1039,10 @@ def _deviant(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float = 4.0
         n: frames summed.
         coverage: ``(h, w)`` soft foreground map.
     """
-    if n < 1:
+    got = _departure(sums, n, coverage, factor, floor)
+    if got is None:
         return np.zeros(coverage.shape, bool)
-    si, sb = sums[0] / n, sums[1] / n
-    far = coverage < 0.02
-    if far.sum() < 50:
-        return np.zeros(coverage.shape, bool)
-    gain = _ground_gain(si, sb, coverage)
-    dev = np.abs(si - gain * sb) / np.maximum(gain * sb, 4.0)
-    level = max(floor, factor * float(np.median(dev[far])))
+    dev, level = got
     odd = cv2.morphologyEx((dev > level).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
     core = coverage >= 0.5
     if core.sum() < 3:
@@ -1002,6 +1060,7 @@ def body_from_coverage(
     shadow: np.ndarray | None = None,
     shadow_sides: tuple[bool, bool, bool, bool] = (True, True, True, True),
     edge_slack_px: float = 4.0,
+    rim: np.ndarray | None = None,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -1020,6 +1079,8 @@ def body_from_coverage(
         shadow_sides: the sides of the template frame a shadow may lie on (low column,
             high column, low row, high row).
         edge_slack_px: how far inside the map's edge a shadow band may begin or pause.
+        rim: ``(h, w)`` bool, plain ground at the map's edge (the masks grew over it):
+            a shadow band may also begin that far behind it.
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1065,7 +1126,8 @@ def body_from_coverage(
         if shadow is None:
             break
         sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-        aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(edge_slack_px / step)), shadow_sides)
+        ld = None if rim is None else cv2.remap(np.asarray(rim, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
+        aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(edge_slack_px / step)), shadow_sides, ld)
         if angle_rad is not None or attempt == 1 or not any(trimmed):
             break
         # the shadow tilted the moments: measure the axis again on the body alone
@@ -1095,7 +1157,8 @@ def body_from_coverage(
             aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             if shadow is not None:
                 sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-                aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(edge_slack_px / step)), shadow_sides)
+                ld = None if rim is None else cv2.remap(np.asarray(rim, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
+                aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(edge_slack_px / step)), shadow_sides, ld)
     inward = trimmed
     rows_on = aligned.max(axis=1) >= 0.5
     cols_on = aligned.max(axis=0) >= 0.5

@@ -283,3 +283,44 @@ def test_deviant_fills_a_standing_body_the_masks_missed_but_not_the_ground():
     differs = np.abs(60.0 - back) / back > 0.12
     assert got[hole & differs].mean() > 0.9
     assert not got[~body].any()
+
+
+def test_shadow_band_behind_a_ground_rim_is_cut_when_the_rim_is_known():
+    from truebox.generator.extract.fit import _trim_cast_shadow
+
+    h, w = 40, 100
+    cov = np.zeros((h, w))
+    cov[8:32, 10:80] = 1.0  # the map: body 10..59, shadow band 60..71, mask grown over the ground 72..79
+    shadow = np.zeros((h, w), bool)
+    shadow[8:32, 60:72] = True
+    rim = np.zeros((h, w), bool)
+    rim[8:32, 72:80] = True
+    # the band starts 8 px inside the map's edge, beyond the allowed 2: without the rim nothing is cut
+    kept, t0 = _trim_cast_shadow(cov, shadow, skip=2)
+    assert t0 == (False, False, False, False) and np.array_equal(kept, cov)
+    out, t1 = _trim_cast_shadow(cov, shadow, skip=2, lead=rim)
+    assert t1 == (False, True, False, False)
+    cols = np.flatnonzero(out[20] >= 0.5)
+    assert (cols[0], cols[-1]) == (10, 59)  # the band and the rim outside it go; the body stays
+    # a rim with no band behind it cuts nothing
+    plain, t2 = _trim_cast_shadow(cov, np.zeros((h, w), bool), skip=2, lead=rim)
+    assert t2 == (False, False, False, False) and np.array_equal(plain, cov)
+
+
+def test_ground_rim_marks_grown_ground_but_not_a_shadow_or_the_body():
+    from truebox.generator.extract.fit import _ground_rim
+
+    rng = np.random.default_rng(5)
+    h, w, n = 40, 100, 30
+    sums = np.zeros((5, h, w))
+    for _ in range(n):
+        back = rng.uniform(80, 120, (h, w))  # the ground sliding under a moving vehicle
+        img = 0.8 * back + rng.normal(0, 2.0, (h, w))  # exposure: the ground at 0.8 of the plate
+        img[8:32, 10:60] = 50.0 + rng.normal(0, 2.0, (24, 50))  # body
+        img[8:32, 60:72] *= 0.5  # its cast shadow
+        sums += np.stack([img, back, img * img, back * back, img * back])
+    cov = np.zeros((h, w))
+    cov[8:32, 10:80] = 1.0  # masks grown over 8 px of ground beyond the shadow
+    rim = _ground_rim(sums, n, cov, depth_px=10.0)
+    assert rim[10:30, 73:79].mean() > 0.95
+    assert not rim[:, 10:71].any()
