@@ -56,7 +56,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from truebox.generator.extract.background import GAIN_CODE_SCALE, BackgroundModel, gain_code, neutral_fill, ratio_code
+from truebox.generator.extract.background import _LOG_PLUS_8, GAIN_CODE_SCALE, BackgroundModel, gain_code, neutral_fill, ratio_code
 from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
 from truebox.generator.spec import VehicleClass
@@ -114,6 +114,31 @@ def _two_way(fn: np.ndarray, bg: np.ndarray, bg_min: np.ndarray, bg_max: np.ndar
     over = cv2.max(over, cv2.max(cv2.subtract(bg, cv2.dilate(fn, k3)), cv2.subtract(cv2.erode(fn, k3), bg)))
     c0, c1, c2 = cv2.split(over)
     return cv2.bitwise_and(cv2.max(cv2.max(c0, c1), c2), valid.view(np.uint8) * np.uint8(255))
+
+
+def _rounded_median(d: np.ndarray) -> tuple[np.ndarray, float]:
+    """Per row of ``(c, n)`` small integers: ``round(median)`` (as ``np.round(np.median)``) and the smallest margin.
+
+    The margin is how far, over the rows, the share of values at or below the
+    rounded median and the share below it stay from a half (0 when the median sits
+    between two values); with no values the median is 0 and the margin 0.5.
+    """
+    c, n = d.shape
+    out = np.zeros(c, np.int16)
+    if n == 0:
+        return out, 0.5
+    margin = 0.5
+    for i in range(c):
+        lo = int(d[i].min())
+        cum = np.cumsum(np.bincount(d[i] - lo))
+        a = int(np.searchsorted(cum, (n - 1) // 2, side="right"))  # the values at ranks (n - 1) // 2 and n // 2
+        b = int(np.searchsorted(cum, n // 2, side="right"))
+        m = int(np.round((a + b + 2 * lo) / 2.0)) - lo if a != b else a  # rounded on the values (half to even)
+        out[i] = m + lo
+        upto = cum[m] / n if m < cum.size else 1.0
+        below = cum[m - 1] / n if m >= 1 else 0.0
+        margin = min(margin, 0.5 - below, upto - 0.5)
+    return out, margin
 
 
 def _pad_to(img: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -199,9 +224,12 @@ class MotionDetector:
             cover more than this share of it (and for the next frame when this frame's
             foreground tiles did).
         shift_margin: the tile path measures the lighting's shift on its coarse image and
-            warps the whole frame when the share of samples at or below their median is
-            within this of a half (the whole frame's samples might round the other way;
-            flips were seen within 0.012 only, on 6 captures).
+            warps the whole frame when the share of samples at or below their median (or
+            below it) is within this of a half: the whole frame's samples might round
+            the other way. On 7 captures the rounded medians differed only where the
+            coarse share was within 0.032 of a half, though the two shares differed by up
+            to 0.079 in that direction: a heuristic, not a bound (0.1 sent three frames
+            in four of 4K mcity to the whole-grid path).
         cut_max_strong: a blob is not cut between two cores where this fraction or
             more of the cut line lies on strong difference (above the seed threshold,
             or on flat ground between brighter and darker than it within a pixel):
@@ -244,7 +272,7 @@ class MotionDetector:
         beside_m: float = 0.5,
         tile_path: bool = True,
         max_tile_fraction: float = 0.35,
-        shift_margin: float = 0.04,
+        shift_margin: float = 0.06,
     ):
         if not classes:
             raise ValueError("classes: expected at least one vehicle class")
@@ -321,6 +349,7 @@ class MotionDetector:
         self._coarse_thr: tuple | None = None
         self._coarse_inv: tuple | None = None
         self._shifted: tuple | None = None  # (gain code, shift, 1 / gain on the work grid) last made
+        self._lattice: tuple | None = None  # the background's and the gain's values at the shift's samples
         if not 0.0 <= float(shift_margin) < 0.5:
             raise ValueError(f"shift_margin: expected a share in [0, 0.5), got {shift_margin!r}")
         self.shift_margin = float(shift_margin)
@@ -535,15 +564,8 @@ class MotionDetector:
         """
         k = self._gk
         a = (k // 2) // 2
-        d = self._ratio_shift_samples(coarse[a::k, a::k], valid)
-        if not d.shape[0]:
-            return np.zeros(3, np.int16)
-        m = np.round(np.median(d, axis=0)).astype(np.int16)
-        below = (d <= m - 1).mean(axis=0)
-        upto = (d <= m).mean(axis=0)
-        if np.any(np.minimum(0.5 - below, upto - 0.5) < self.shift_margin):
-            return None
-        return m
+        m, margin = _rounded_median(self._ratio_shift_samples(coarse[a::k, a::k], valid))
+        return None if margin < self.shift_margin else m
 
     def _candidate_boxes(self, coarse: np.ndarray, valid: np.ndarray, shift: np.ndarray) -> list[tuple[int, int, int, int]] | None:
         """Work-grid boxes ``(x0, y0, x1, y1)`` to difference at full resolution (None: too much of the grid)."""
@@ -639,23 +661,30 @@ class MotionDetector:
             # the frame's log ratio at the centres of every other gain-grid cell, against the remembered gain
             k = self._gk
             d = self._ratio_shift_samples(f[k // 2 :: 2 * k, k // 2 :: 2 * k], valid)
-            shift = np.round(np.median(d, axis=0)).astype(np.int16) if d.shape[0] else np.zeros(3, np.int16)
+            shift = _rounded_median(d)[0]
             inv = self._inv_for(shift)
         return cv2.multiply(f, inv, dtype=cv2.CV_8U)
 
     def _ratio_shift_samples(self, fs: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """``(n, 3)`` int16: the frame's ratio code at the centres of every other gain cell minus the remembered code.
+        """``(3, n)`` int16: the frame's ratio code at the centres of every other gain cell minus the remembered code.
 
-        ``fs`` holds the frame's values there (``(rows, cols, 3)`` uint8, one per cell centre).
+        ``fs`` holds the frame's values there (``(rows, cols, 3)`` uint8, one per cell
+        centre); the code is :func:`ratio_code`'s, from the same tables.
         """
         _, code, _ = self._light
+        if self._lattice is None or self._lattice[0] is not code or self._lattice[1] is not self._bg8 or self._lattice[2] != fs.shape:
+            k = self._gk
+            bs, vs = self._bg8[k // 2 :: 2 * k, k // 2 :: 2 * k], valid[k // 2 :: 2 * k, k // 2 :: 2 * k]
+            last = code[::2, ::2]
+            h = min(fs.shape[0], bs.shape[0], last.shape[0])
+            w = min(fs.shape[1], bs.shape[1], last.shape[1])
+            self._lattice = (code, self._bg8, fs.shape, h, w, _LOG_PLUS_8[bs[:h, :w]], last[:h, :w].astype(np.int16))
+        _, _, _, h, w, lb, last = self._lattice
         k = self._gk
-        bs, vs = self._bg8[k // 2 :: 2 * k, k // 2 :: 2 * k], valid[k // 2 :: 2 * k, k // 2 :: 2 * k]
-        last = code[::2, ::2]
-        h = min(fs.shape[0], bs.shape[0], last.shape[0])
-        w = min(fs.shape[1], bs.shape[1], last.shape[1])
-        vs = vs[:h, :w]
-        return ratio_code(np.ascontiguousarray(fs[:h, :w]), np.ascontiguousarray(bs[:h, :w]))[vs].astype(np.int16) - last[:h, :w][vs].astype(np.int16)
+        vs = valid[k // 2 :: 2 * k, k // 2 :: 2 * k][:h, :w]
+        lr = _LOG_PLUS_8[fs[:h, :w][vs]] - lb[vs]  # float32, as ratio_code subtracts
+        rc = np.clip(np.float32(128.0) + np.float32(GAIN_CODE_SCALE) * lr, 0, 255).astype(np.uint8)
+        return np.ascontiguousarray((rc.astype(np.int16) - last[vs]).T)
 
     def _inv_for(self, shift: np.ndarray) -> np.ndarray:
         """1 / gain on the work grid for the remembered gain code moved by ``shift`` (3 ints)."""

@@ -375,3 +375,19 @@ def test_tile_path_leaves_for_the_whole_grid_on_a_busy_frame():
         assert None in src.boxes, k  # too much of the grid in candidates: warped whole
     with pytest.raises(ValueError, match="max_tile_fraction"):
         _detector(plate, max_tile_fraction=1.5)
+
+
+def test_rounded_median_and_its_margin_are_those_of_numpy():
+    from truebox.generator.extract.detect import _rounded_median
+
+    rng = np.random.default_rng(23)
+    for t in range(400):
+        n = int(rng.integers(1, 40))
+        d = (rng.normal(0, 2, (3, n)) + rng.uniform(-3, 3)).round().astype(np.int16)
+        m, margin = _rounded_median(d)
+        want = np.round(np.median(d, axis=1)).astype(np.int16)  # halves to even
+        assert np.array_equal(m, want), t
+        below, upto = (d <= want[:, None] - 1).mean(axis=1), (d <= want[:, None]).mean(axis=1)
+        assert margin == pytest.approx(min(0.5, float(np.minimum(0.5 - below, upto - 0.5).min()))), t
+    assert _rounded_median(np.array([[1, 2, 2, 3]], np.int16)) == (np.array([2], np.int16), 0.25)
+    assert _rounded_median(np.array([[1, 2]], np.int16))[1] == 0.0  # between two values: too close to call
