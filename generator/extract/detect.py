@@ -116,6 +116,18 @@ def _two_way(fn: np.ndarray, bg: np.ndarray, bg_min: np.ndarray, bg_max: np.ndar
     return cv2.bitwise_and(cv2.max(cv2.max(c0, c1), c2), valid.view(np.uint8) * np.uint8(255))
 
 
+def _rect_size(mask: np.ndarray) -> tuple[float, float]:
+    """Side lengths of the smallest rotated rectangle around the pixel centres of a connected bool mask.
+
+    From the outline's pixels only: the rectangle depends on the convex hull alone,
+    whose corners are outline pixels, and OpenCV sorts the points before taking the
+    hull, so it is the rectangle of all the pixels, a third of the points or fewer.
+    """
+    cs, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    (_, _), (rw, rh), _ = cv2.minAreaRect(np.concatenate(cs).reshape(-1, 2).astype(np.float32))
+    return rw, rh
+
+
 def _rounded_median(d: np.ndarray) -> tuple[np.ndarray, float]:
     """Per row of ``(c, n)`` small integers: ``round(median)`` (as ``np.round(np.median)``) and the smallest margin.
 
@@ -480,22 +492,21 @@ class MotionDetector:
         """:meth:`detect` on a frame that warps parts of itself onto the work grid on request.
 
         A frame whose lighting is re-estimated (and one after a busy frame) is warped
-        whole. Otherwise a coarse difference at half the work resolution (against a
-        3x3 range of the background, at half the growing threshold) picks candidate
-        boxes, joined by the boxes of last frame's blobs and ghosts; only those are
-        warped and differenced at full work resolution, the rest of the difference is
-        0. The result is the whole-frame one as long as every seeded component lies,
-        with the margin that the later steps read around it, inside the boxes; when
-        one does not (a vehicle reaching a box's edge), the frame is warped whole.
+        whole. Otherwise a coarse difference at half the work resolution (see
+        :meth:`_candidate_boxes`) picks boxes, joined by the boxes of last frame's
+        seeded components, blobs and ghosts; only those are warped and differenced at
+        full work resolution, the rest of the difference is 0. That gives the
+        whole-frame blobs as long as every seeded component lies, with the margin the
+        later steps read around it, inside one box: one that does not (a vehicle the
+        coarse difference saw in part) gets a box of its own and the frame is
+        segmented again. The whole frame is warped when the boxes would cover too
+        much of the grid or the lighting's shift is too close to call on the coarse image.
         """
         refresh = not (self._light is not None and 0 < index - self._light[0] < self.light_every)
-        if refresh or self._thresholds is None:
+        if refresh or self._thresholds is None or self._busy or not self.tile_path:
             img, vm = src.full()
             return self._detect_image(img, index, time_s, vm)
-        coarse = src.coarse()  # the lighting's shift is measured on it, on either path
-        if self._busy or not self.tile_path:
-            img, vm = src.full()
-            return self._detect_image(img, index, time_s, vm)
+        coarse = src.coarse()
         ww, wh = self.work_size
         valid = self._static_valid & cv2.erode(src.valid().view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
         if not valid.any():
@@ -568,7 +579,14 @@ class MotionDetector:
         return None if margin < self.shift_margin else m
 
     def _candidate_boxes(self, coarse: np.ndarray, valid: np.ndarray, shift: np.ndarray) -> list[tuple[int, int, int, int]] | None:
-        """Work-grid boxes ``(x0, y0, x1, y1)`` to difference at full resolution (None: too much of the grid)."""
+        """Work-grid boxes ``(x0, y0, x1, y1)`` to difference at full resolution (None: too much of the grid).
+
+        Candidates are coarse pixels whose colour, under the remembered lighting moved
+        by ``shift``, lies outside the background's 3x3 range and the background outside
+        theirs by more than half the growing threshold (the smaller of the two one-way
+        distances), boxed on cells of 4 x 4 coarse pixels with the source margin; last
+        frame's seeded components, blobs, failed ground tests and ghosts add theirs.
+        """
         ww, wh = self.work_size
         hc, wc = coarse.shape[:2]
         if self._coarse_bg is None or self._coarse_bg[0].shape[:2] != (hc, wc):
@@ -803,8 +821,7 @@ class MotionDetector:
             if stats[i, cv2.CC_STAT_AREA] < min_len * min_wid:
                 continue
             x, y, w, h = stats[i, :4]
-            ys, xs = np.nonzero(lab[y : y + h, x : x + w] == i)
-            (_, _), (rw, rh), _ = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
+            rw, rh = _rect_size(lab[y : y + h, x : x + w] == i)
             markers[i] = max(rw, rh) + 1 >= min_len and min(rw, rh) + 1 >= min_wid
         seeds = markers[lab]
         x0, y0 = origin
@@ -898,9 +915,7 @@ class MotionDetector:
                 mpp = self._mpp_at(cu, cv)
                 mpp_w = mpp / self.scale  # metres per working pixel
                 area_m2 = area * mpp_w * mpp_w
-                ys, xs = np.nonzero(crop)
-                rect = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
-                rw, rh = rect[1]
+                rw, rh = _rect_size(crop)
                 length_m = (max(rw, rh) + 1.0) * mpp_w
                 width_m = (min(rw, rh) + 1.0) * mpp_w
                 fill = area / max(1.0, (rw + 1.0) * (rh + 1.0))

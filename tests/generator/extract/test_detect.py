@@ -391,3 +391,20 @@ def test_rounded_median_and_its_margin_are_those_of_numpy():
         assert margin == pytest.approx(min(0.5, float(np.minimum(0.5 - below, upto - 0.5).min()))), t
     assert _rounded_median(np.array([[1, 2, 2, 3]], np.int16)) == (np.array([2], np.int16), 0.25)
     assert _rounded_median(np.array([[1, 2]], np.int16))[1] == 0.0  # between two values: too close to call
+
+
+def test_rectangle_from_the_outline_is_the_rectangle_of_all_pixels():
+    from truebox.generator.extract.detect import _rect_size
+
+    rng = np.random.default_rng(24)
+    for t in range(300):
+        m = np.zeros((40, 90), np.uint8)
+        rect = ((45 + rng.uniform(-5, 5), 20 + rng.uniform(-3, 3)), (rng.uniform(1, 80), rng.uniform(1, 25)), rng.uniform(0, 180))
+        cv2.fillConvexPoly(m, np.round(cv2.boxPoints(rect)).astype(np.int32), 1)
+        m[rng.random(m.shape) < rng.uniform(0, 0.3)] = 0  # holes and ragged edges
+        n, lab = cv2.connectedComponents(m, connectivity=4)
+        if n < 2:
+            continue
+        crop = lab == 1 + np.argmax(np.bincount(lab.ravel())[1:])
+        ys, xs = np.nonzero(crop)
+        assert _rect_size(crop) == cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))[1], t
