@@ -149,6 +149,34 @@ def test_parts_of_the_work_grid_are_the_whole_warp_cropped(capture, work_px_per_
     assert err(0, 0) < 0.6 * min(err(1, 0), err(0, 1), err(-1, 0), err(0, -1))
 
 
+def test_tile_path_streams_the_blobs_of_the_whole_grid(capture, monkeypatch):
+    from truebox.generator.extract import front
+
+    spec = load_spec(capture[0])
+    whole = list(iter_detections(spec, progress=False, detector_options={"tile_path": False}))
+    calls = {"full": 0, "warp": 0}
+    full, warp = front._WorkWarp.full, front._WorkWarp.warp
+
+    def count_full(self):
+        calls["full"] += 1
+        return full(self)
+
+    def count_warp(self, box):
+        calls["warp"] += 1
+        return warp(self, box)
+
+    monkeypatch.setattr(front._WorkWarp, "full", count_full)
+    monkeypatch.setattr(front._WorkWarp, "warp", count_warp)
+    tiles = list(iter_detections(spec, progress=False))
+    assert calls["warp"] > 0 and calls["full"] < N  # some frames took the tile path
+    assert len(whole) == len(tiles) == N
+    for a, b in zip(whole, tiles):
+        assert np.array_equal(a.registration.H_plate_from_frame, b.registration.H_plate_from_frame), a.frame.index
+        assert np.array_equal(a.blobs.boxes_xyxy, b.blobs.boxes_xyxy), a.frame.index
+        assert all(np.array_equal(x, y) for x, y in zip(a.blobs.masks, b.blobs.masks)), a.frame.index
+    assert sum(len(d.blobs) for d in tiles) == 2 * N
+
+
 def test_plate_size_that_does_not_match_the_video(tmp_path):
     spec_path, _, _ = _capture(tmp_path / "small", plate_scale=0.25)
     with pytest.raises(ValueError, match=r"plate .*plate\.png is 120x72 px but video .*drone\.mp4 is 480x288"):
