@@ -1085,7 +1085,8 @@ def body_from_coverage(
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
         ``angle_rad`` its axis relative to the columns, and its length / width, or None
-        when nothing is covered. The axis comes from the second moments of the map;
+        when nothing is covered. The map is its largest core (coverage >= 0.5) with what
+        coverage >= 0.25 links to it. The axis comes from the second moments of the map;
         the edges are the 0.5 crossings of the map's mean profiles along and across
         that axis, over the central half of the body (rounded corners and mirrors left out).
     """
@@ -1097,6 +1098,10 @@ def body_from_coverage(
     if n < 2:
         return None
     keep = lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    # parts of the body the masks took in on fewer frames (a cab the detector often cut off its
+    # trailer) join the core where a fainter coverage links them; what no coverage links stays out
+    _, faint = cv2.connectedComponents((cov >= 0.25).astype(np.uint8), connectivity=4)
+    keep = np.isin(faint, np.unique(faint[keep])) & (faint > 0)
     support = cv2.dilate(keep.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     m = np.where(support, cov, 0.0)
     total = m.sum()

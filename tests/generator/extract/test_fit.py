@@ -324,3 +324,18 @@ def test_ground_rim_marks_grown_ground_but_not_a_shadow_or_the_body():
     rim = _ground_rim(sums, n, cov, depth_px=10.0)
     assert rim[10:30, 73:79].mean() > 0.95
     assert not rim[:, 10:71].any()
+
+
+def test_body_takes_in_a_part_the_masks_covered_less_often_when_coverage_links_it():
+    h, w = 40, 120
+    cov = np.zeros((h, w))
+    cov[10:30, 10:70] = 0.9  # a trailer the masks held on most frames
+    cov[10:30, 70:76] = 0.3  # the dark gap to the cab, in the masks on some frames
+    cov[10:30, 76:96] = 0.6  # the cab, cut off on many frames
+    cov[10:30, 80:84] = 0.45  # and patchy: its core is not one piece
+    body = body_from_coverage(cov, 0.0)
+    assert body is not None and body.length_px == pytest.approx(86.0, abs=1.0)  # 10..96
+    # a blob that nothing links (another vehicle in the chip on a few frames) stays out
+    cov[10:30, 70:76] = 0.0
+    apart = body_from_coverage(cov, 0.0)
+    assert apart.length_px == pytest.approx(60.0, abs=1.0)
