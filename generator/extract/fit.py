@@ -1152,8 +1152,14 @@ def body_from_coverage(
         # searched about the moments' axis and about the template's own (the moments of a map cut
         # by a shadow may lean far off): the better mirror wins
         img32 = np.asarray(image, np.float32)
-        found = [r for r in (_symmetry_axis(img32, body_mask, (mc, mr), angle), _symmetry_axis(img32, body_mask, (mc, mr), 0.0, search_deg=10.0)) if r is not None]
-        turn = max(found, key=lambda r: r[1])[0] - angle if found else None
+        # a sharp image whose edges nearly all lie on one axis or across it (strength >= 0.85,
+        # seen on 4K chips; blurred 720p chips and ground texture stay below) gives the axis outright
+        edge = _edge_axis(img32, m >= 0.5, angle)
+        if edge is not None and edge[1] >= 0.85:
+            turn = edge[0] - angle
+        else:
+            found = [r for r in (_symmetry_axis(img32, body_mask, (mc, mr), angle), _symmetry_axis(img32, body_mask, (mc, mr), 0.0, search_deg=10.0)) if r is not None]
+            turn = max(found, key=lambda r: r[1])[0] - angle if found else None
         if turn is not None:
             angle += turn
             ca, sa = np.cos(angle), np.sin(angle)
@@ -1249,6 +1255,30 @@ def _symmetry_axis(
         return None
     off = _peak_offset(fs.get(k - 1, fs[k]), fs[k], fs.get(k + 1, fs[k]))
     return float(angle + (k + off) * step), float(fs[k])
+
+
+def _edge_axis(image: np.ndarray, core: np.ndarray, near: float, sigma: float = 1.5, grow: int = 7) -> tuple[float, float] | None:
+    """The axis of a box-shaped body from its image's edges: ``(angle, strength)`` (radians, within 45 degrees of ``near``).
+
+    Seen from above, a vehicle's outline, its roof and windows and its cast shadow
+    are edges along and across one axis: the gradient directions, folded four
+    times (``exp(4 i phi)``) and weighted by the squared gradient, average to that
+    axis. ``strength`` in [0, 1] is how well they agree (1: every edge on the axis
+    or across it). Only pixels within ``grow`` of the map's core count.
+    """
+    if core.sum() < 20:
+        return None
+    g = cv2.GaussianBlur(np.asarray(image, np.float32), (0, 0), sigma)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0)
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1)
+    sel = cv2.dilate(core.astype(np.uint8), np.ones((2 * grow + 1,) * 2, np.uint8)).astype(bool)
+    w = (gx * gx + gy * gy)[sel].astype(np.float64)
+    if w.sum() <= 0:
+        return None
+    z = (w * np.exp(4j * np.arctan2(gy[sel], gx[sel]))).sum()
+    a = float(np.angle(z)) / 4.0
+    a += np.round((near - a) / (np.pi / 2)) * (np.pi / 2)
+    return a, float(abs(z) / w.sum())
 
 
 def _peak_offset(a: float, b: float, c: float) -> float:

@@ -339,3 +339,24 @@ def test_body_takes_in_a_part_the_masks_covered_less_often_when_coverage_links_i
     cov[10:30, 70:76] = 0.0
     apart = body_from_coverage(cov, 0.0)
     assert apart.length_px == pytest.approx(60.0, abs=1.0)
+
+
+@pytest.mark.parametrize("tilt_deg", [-3.0, 2.0])
+def test_edge_axis_of_a_sharp_box_and_its_shadow(tilt_deg):
+    from truebox.generator.extract.fit import _edge_axis
+
+    rng = np.random.default_rng(7)
+    h, w, k = 120, 220, 8  # drawn k times finer, then averaged down: edges as a camera sees them
+    fine = np.full((h * k, w * k), 110.0, np.float32)
+    centre = (110.0 * k, 60.0 * k)
+    shadow = cv2.boxPoints(((centre[0] + 6 * k, centre[1] - 14 * k), (150 * k, 60 * k), tilt_deg))
+    body = cv2.boxPoints((centre, (150 * k, 60 * k), tilt_deg))
+    cv2.fillConvexPoly(fine, shadow.astype(np.int32), 55.0)  # the cast shadow: the body moved along the sun
+    cv2.fillConvexPoly(fine, body.astype(np.int32), 70.0)
+    img = cv2.resize(fine, (w, h), interpolation=cv2.INTER_AREA) + rng.normal(0, 1.5, (h, w)).astype(np.float32)
+    core = np.zeros((h, w), np.uint8)
+    cv2.fillConvexPoly(core, (body / k).astype(np.int32), 1)
+    got = _edge_axis(img, core.astype(bool), 0.0)
+    assert got is not None and got[1] > 0.85
+    # OpenCV's box angle turns clockwise on screen, as the template's angles do
+    assert np.rad2deg(got[0]) == pytest.approx(tilt_deg, abs=0.3)
