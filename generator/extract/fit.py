@@ -1130,9 +1130,7 @@ def body_from_coverage(
         aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         if shadow is None:
             break
-        sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-        ld = None if rim is None else cv2.remap(np.asarray(rim, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-        aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(edge_slack_px / step)), shadow_sides, ld)
+        aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
         if angle_rad is not None or attempt == 1 or not any(trimmed):
             break
         # the shadow tilted the moments: measure the axis again on the body alone
@@ -1167,9 +1165,7 @@ def body_from_coverage(
             mapy = (mr + sa * X + ca * Y).astype(np.float32)
             aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             if shadow is not None:
-                sh = cv2.remap(np.asarray(shadow, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-                ld = None if rim is None else cv2.remap(np.asarray(rim, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
-                aligned, trimmed = _trim_cast_shadow(aligned, sh, int(round(edge_slack_px / step)), shadow_sides, ld)
+                aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
     inward = trimmed
     rows_on = aligned.max(axis=1) >= 0.5
     cols_on = aligned.max(axis=0) >= 0.5
@@ -1201,6 +1197,13 @@ def body_from_coverage(
                 ym, y0, y1 = axis, axis - half, axis + half
     centre = np.array([mc + ca * xm - sa * ym, mr + sa * xm + ca * ym])
     return BodyGeometry(centre, float(angle), float(x1 - x0), float(y1 - y0), 0)
+
+
+def _resampled(mask: np.ndarray | None, mapx: np.ndarray, mapy: np.ndarray) -> np.ndarray | None:
+    """A bool map resampled on the grid ``(mapx, mapy)`` (outside: False); None stays None."""
+    if mask is None:
+        return None
+    return cv2.remap(np.asarray(mask, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0) >= 0.5
 
 
 def _symmetry_axis(
