@@ -54,6 +54,10 @@ log = logging.getLogger(__name__)
 REGISTRATION_FILE = "registration.parquet"
 DETECTIONS_FILE = "detections.parquet"
 OVERLAY_FILE = "detections_overlay.mp4"
+# The stabiliser registers frame i with the moving mask of frame i - MASK_LAG (so it
+# runs beside the detector of frame i - 1), grown by MASK_GROW_M a frame of lag.
+MASK_LAG = 2
+MASK_GROW_M = 0.5
 
 
 class RegistrationError(ValueError):
@@ -158,7 +162,7 @@ def median_background(
 # -- streaming ------------------------------------------------------------------
 
 
-def _prefetch(items: Iterable, depth: int) -> Iterator:
+def _prefetch(items: Iterable, depth: int, name: str = "truebox-decode") -> Iterator:
     """Iterate ``items`` in a background thread, at most ``depth`` ahead; its errors re-raise here."""
     q: queue.Queue = queue.Queue(maxsize=max(1, depth))
     done = object()
@@ -179,7 +183,7 @@ def _prefetch(items: Iterable, depth: int) -> Iterator:
         except BaseException as exc:  # handed to the consumer, which re-raises it
             q.put(exc)
 
-    t = threading.Thread(target=work, name="truebox-decode", daemon=True)
+    t = threading.Thread(target=work, name=name, daemon=True)
     t.start()
     try:
         while True:
@@ -318,16 +322,62 @@ def _warp_to_work(frame: Frame, reg: Registration, det: MotionDetector) -> tuple
     return _WorkWarp(frame, reg, det).full()
 
 
+def _register(frame: Frame, stab: Stabilizer, moving: np.ndarray | None) -> Registration:
+    """One frame's registration (the stabiliser works on luma: planar frames hand theirs over as decoded)."""
+    k = stab.refine_downscale
+    reduced = None if k == 1 else area_reduce(frame.image, k)
+    return stab.estimate(frame, moving, reduced=reduced)
+
+
 def _register_and_detect(frame: Frame, stab: Stabilizer, det: MotionDetector, moving: np.ndarray | None) -> tuple[Registration, Blobs | None]:
     """One frame's registration and, when it registered, its blobs (None otherwise)."""
-    k = stab.refine_downscale
-    # the stabiliser works on luma (planar frames hand theirs over as decoded)
-    reduced = None if k == 1 else area_reduce(frame.image, k)
-    reg = stab.estimate(frame, moving, reduced=reduced)
+    reg = _register(frame, stab, moving)
     if not reg.ok:
         return reg, None
     # the detector warps the whole frame or only the parts around candidates
     return reg, det.detect(_WorkWarp(frame, reg, det), frame.index, frame.time_s)
+
+
+class _Closed(Exception):
+    """The stream was closed while the stabiliser waited for a detection."""
+
+
+class _Masks:
+    """The detections' moving masks, handed back to the stabiliser's thread in frame order.
+
+    The stabiliser registers frame ``i`` with the mask of frame ``i - lag``; it runs
+    ahead of the detector by up to ``lag - 1`` frames, and which mask a frame gets
+    does not depend on timing (the same registrations every run).
+    """
+
+    def __init__(self) -> None:
+        self._q: queue.Queue = queue.Queue()
+        self._closed = threading.Event()
+
+    def put(self, mask: np.ndarray | None) -> None:
+        self._q.put(mask)
+
+    def take(self) -> np.ndarray | None:
+        while True:
+            try:
+                return self._q.get(timeout=0.1)
+            except queue.Empty:
+                if self._closed.is_set():
+                    raise _Closed() from None
+
+    def close(self) -> None:
+        self._closed.set()
+
+
+def _registered(src: FrameSource, stab: Stabilizer, masks: _Masks, lag: int) -> Iterator[tuple[Frame, Registration]]:
+    """``(frame, registration)`` of each decoded frame, the mask of the frame ``lag`` before leaving moving objects out."""
+    frames = _prefetch(src, depth=3)
+    try:
+        for i, frame in enumerate(frames):
+            moving = masks.take() if i >= lag else None
+            yield frame, _register(frame, stab, moving)
+    finally:
+        frames.close()
 
 
 def _check_bad(bad: list[tuple[int, float, str]], limit: float, video: Path, seen: int) -> None:
@@ -421,7 +471,8 @@ def iter_detections(
     plate_size = background.size
     stab = Stabilizer(background.image, roi=spec.drone.roi, **(stabilizer_options or {}))
     det = MotionDetector(background, spec.ground.ground_map(), spec.vehicles.classes, roi=spec.drone.roi, **(detector_options or {}))
-    grow = int(np.ceil(0.5 / det.plate_m_per_px))  # half a metre around each blob, plate pixels
+    # half a metre around each blob for every frame the mask is older than the frame it serves
+    grow = int(np.ceil(MASK_GROW_M * MASK_LAG / det.plate_m_per_px))
     bad: list[tuple[int, float, str]] = []
     if opencv_threads is not None and int(opencv_threads) < 1:
         raise ValueError(f"opencv_threads: expected None or an integer >= 1, got {opencv_threads!r}")
@@ -447,29 +498,36 @@ class _OpenCVThreads:
             self._old = None
 
 
-def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress, stages) -> Iterator[Detected]:
+def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress, stages, lag=MASK_LAG) -> Iterator[Detected]:
+    """Decode (one thread), register (another) and detect (here), each a few frames ahead of the next."""
     video = src.path
     expected = src.expected_frames()
     seen = 0
-    moving = None
-    frames: Iterable[Frame] = _prefetch(src, depth=3)
+    masks = _Masks()
+    registered = _prefetch(_registered(src, stab, masks, lag), depth=lag, name="truebox-register")
+    pairs: Iterable[tuple[Frame, Registration]] = registered
     if progress:
         from tqdm import tqdm
 
-        frames = tqdm(frames, total=expected, unit="frame", desc=f"detect {video.name}", leave=False)
-    for frame in frames:
-        seen += 1
-        with stages:
-            reg, blobs = _register_and_detect(frame, stab, det, moving)
-        if not reg.ok:
-            bad.append((frame.index, frame.time_s, reg.reason))
-            if expected:
-                _check_bad(bad, max_bad_fraction * expected, video, seen)
-            moving = None
-            yield Detected(frame, reg, Blobs.empty(frame.index, frame.time_s), plate_size)
-            continue
-        moving = _moving_mask(blobs, det, grow)
-        yield Detected(frame, reg, blobs, plate_size)
+        pairs = tqdm(pairs, total=expected, unit="frame", desc=f"detect {video.name}", leave=False)
+    try:
+        for frame, reg in pairs:
+            seen += 1
+            if not reg.ok:
+                masks.put(None)
+                bad.append((frame.index, frame.time_s, reg.reason))
+                if expected:
+                    _check_bad(bad, max_bad_fraction * expected, video, seen)
+                yield Detected(frame, reg, Blobs.empty(frame.index, frame.time_s), plate_size)
+                continue
+            with stages:
+                # the detector warps the whole frame or only the parts around candidates
+                blobs = det.detect(_WorkWarp(frame, reg, det), frame.index, frame.time_s)
+            masks.put(_moving_mask(blobs, det, grow))
+            yield Detected(frame, reg, blobs, plate_size)
+    finally:
+        masks.close()
+        registered.close()
     _check_bad(bad, max_bad_fraction * max(seen, 1), video, seen)
     if src.stopped_early_at_s is not None:
         log.warning("%s; stopped there", src.stop_reason)

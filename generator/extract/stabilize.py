@@ -102,7 +102,9 @@ class Stabilizer:
             is not registered.
         min_inliers: fewest supporting points for a registered frame.
         n_features: features per image for the coarse step.
-        n_points: plate corners matched by the KLT refinement.
+        n_points: plate corners matched by the KLT refinement (320: on the 15 captures of
+            scripts/bench_extract.py the mean registration RMS was 2.5 % above that of 400
+            corners, the worst capture's 1 % above, for a sixth less time a frame).
         window_px: side of the square patch matched around each corner, plate pixels.
         min_ncc: a corner whose patch correlates less than this after matching is dropped.
         refine_passes: re-sample and re-fit rounds of the KLT refinement.
@@ -127,7 +129,7 @@ class Stabilizer:
         max_residual_px: float = 1.0,
         min_inliers: int = 40,
         n_features: int = 4000,
-        n_points: int = 400,
+        n_points: int = 320,
         use_prior: bool = True,
         ecc_scale: float = 0.5,
         window_px: int = 19,

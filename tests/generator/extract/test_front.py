@@ -280,3 +280,57 @@ def test_opencv_threads_apply_to_the_front_half_only(capture, monkeypatch):
     assert seen == [before] * 3
     with pytest.raises(ValueError, match="opencv_threads"):
         iter_detections(spec, progress=False, opencv_threads=0)
+
+
+def test_stabiliser_thread_registers_with_the_mask_of_two_frames_before(capture):
+    """The stream's registrations are those of a plain loop that hands frame i the mask of frame i - 2."""
+    from truebox.generator.extract import front
+    from truebox.generator.extract.frames import FrameSource
+
+    spec = load_spec(capture[0])
+    got = list(iter_detections(spec, progress=False))
+    again = list(iter_detections(spec, progress=False))
+    background = front.BackgroundModel.from_plate(front.load_plate(spec.drone.background))
+    stab = front.Stabilizer(background.image, roi=spec.drone.roi)
+    det = front.MotionDetector(background, spec.ground.ground_map(), spec.vehicles.classes, roi=spec.drone.roi)
+    grow = int(np.ceil(front.MASK_GROW_M * front.MASK_LAG / det.plate_m_per_px))
+    masks, regs = [], []
+    for i, f in enumerate(FrameSource(spec.drone.video, fps=spec.fps, planes=True)):
+        reg = stab.estimate(f, masks[i - front.MASK_LAG] if i >= front.MASK_LAG else None)
+        blobs = det.detect(front._WorkWarp(f, reg, det), f.index, f.time_s)
+        masks.append(front._moving_mask(blobs, det, grow))
+        regs.append(reg.H_plate_from_frame)
+    assert front.MASK_LAG == 2 and len(got) == len(again) == len(regs) == N
+    assert sum(m is not None for m in masks) == N  # the masks did leave points out
+    for d, e, h in zip(got, again, regs):
+        assert np.array_equal(d.registration.H_plate_from_frame, h), d.frame.index
+        assert np.array_equal(e.registration.H_plate_from_frame, h), d.frame.index
+
+
+def test_closing_a_stream_early_stops_its_threads(capture):
+    import threading
+
+    stream = iter_detections(load_spec(capture[0]), progress=False)
+    first = [next(stream) for _ in range(3)]
+    assert [d.frame.index for d in first] == [0, 1, 2]
+    stream.close()
+    names = {"truebox-decode", "truebox-register"}
+    assert not [t for t in threading.enumerate() if t.name in names and t.is_alive()]
+
+
+def test_an_error_in_the_stabiliser_thread_reaches_the_reader(capture, monkeypatch):
+    from truebox.generator.extract import front
+
+    estimate = front.Stabilizer.estimate
+
+    def failing(self, frame, *a, **k):
+        if frame.index == 4:
+            raise RuntimeError("stabiliser failed on frame 4")
+        return estimate(self, frame, *a, **k)
+
+    monkeypatch.setattr(front.Stabilizer, "estimate", failing)
+    seen = []
+    with pytest.raises(RuntimeError, match="frame 4"):
+        for d in iter_detections(load_spec(capture[0]), progress=False):
+            seen.append(d.frame.index)
+    assert seen == [0, 1, 2, 3]
