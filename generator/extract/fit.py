@@ -329,6 +329,7 @@ class OrientedBoxFitter:
         self._previews: dict[int, tuple[int, BodyGeometry]] = {}
         self._free_heading: dict[int, tuple[float, float]] = {}
         self._sun: tuple[int, np.ndarray | None] = (-1, None)
+        self._bg_gray: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- public ---------------------------------------------------------------
 
@@ -369,7 +370,7 @@ class OrientedBoxFitter:
             raise ValueError(f"valid_mask: expected shape {(H, W)}, got {valid_mask.shape}")
         if self.max_length_px > 0 and len(blobs) > 1:
             blobs = merge_fragments(blobs, self.max_length_px, self.max_width_px)
-        bg = to_gray(background) if background is not None else None
+        bg = self._background_gray(background)
         # colour frame and plate for the shadow test (this call only)
         both_colour = background is not None and np.ndim(image) == 3 and np.ndim(background) == 3
         self._colour = (np.asarray(image), np.asarray(background)) if both_colour else None
@@ -450,6 +451,17 @@ class OrientedBoxFitter:
             if tid not in alive:
                 del self._last_area[tid]
         return _boxes_from_rows(out)
+
+    def _background_gray(self, background: np.ndarray | None) -> np.ndarray | None:
+        """The plate in grey, converted once while the same plate array comes with every frame."""
+        if background is None:
+            return None
+        cached = self._bg_gray
+        if cached is not None and cached[0] is background:
+            return cached[1]
+        bg = to_gray(background)
+        self._bg_gray = (background, bg)
+        return bg
 
     def _start_template(self, tid, gray, bg, blobs, bi, center, forward, length, width) -> _Template | None:
         """Cut a template for ``tid`` at a coarse pose; None when the blob is too small."""

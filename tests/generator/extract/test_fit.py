@@ -360,3 +360,15 @@ def test_edge_axis_of_a_sharp_box_and_its_shadow(tilt_deg):
     assert got is not None and got[1] > 0.85
     # OpenCV's box angle turns clockwise on screen, as the template's angles do
     assert np.rad2deg(got[0]) == pytest.approx(tilt_deg, abs=0.3)
+
+
+def test_the_plate_is_converted_to_grey_once_while_the_same_array_comes():
+    rng = np.random.default_rng(3)
+    plate = rng.integers(0, 255, (40, 60, 3), dtype=np.uint8)
+    fitter = OrientedBoxFitter()
+    first = fitter._background_gray(plate)
+    assert fitter._background_gray(plate) is first
+    assert np.allclose(first, cv2.cvtColor(plate, cv2.COLOR_BGR2GRAY))
+    other = plate[::-1].copy()  # another plate: converted afresh
+    assert np.allclose(fitter._background_gray(other), cv2.cvtColor(other, cv2.COLOR_BGR2GRAY))
+    assert fitter._background_gray(None) is None
