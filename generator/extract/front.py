@@ -1,7 +1,11 @@
 """The front half of extraction: capture spec -> registered frames with vehicle blobs.
 
-:func:`iter_detections` streams one :class:`Detected` per decoded frame (decode
-runs in its own thread, a few frames ahead; memory does not grow with the video).
+:func:`iter_detections` streams one :class:`Detected` per decoded frame. Decoding,
+registration and detection each run in a thread of their own, a few frames apart
+(memory does not grow with the video): the stabiliser registers frame ``i`` while
+the detector works on frame ``i - 1``, so it leaves out the moving objects of frame
+``i - 2`` (grown by the distance a vehicle may travel meanwhile); which mask serves
+which frame does not depend on timing, so every run gives the same registrations.
 :func:`detect_to_dir` writes ``registration.parquet`` and ``detections.parquet``
 (and optionally an overlay video) atomically: under temporary names first,
 renamed only when everything succeeded.
@@ -442,8 +446,9 @@ def iter_detections(
         progress: show a progress bar (tqdm) on stderr.
         stabilizer_options, detector_options: keyword settings of the stages.
         background: use this background instead of the spec's.
-        opencv_threads: OpenCV's thread count while a frame is registered and detected
-            (restored before the frame is handed on). 1 by default: the decoder's threads
+        opencv_threads: OpenCV's thread count while a frame is detected (restored before
+            the frame is handed on; the setting is the process's, so the stabiliser's
+            thread works under it meanwhile too). 1 by default: the decoder's threads
             already keep the other cores busy, and OpenCV's own splitting of every call
             then costs a quarter more CPU for the same work. None leaves OpenCV's setting.
 
