@@ -321,25 +321,11 @@ class _WorkWarp:
         return cv2.warpPerspective(small2, Hc, ((ww + 1) // 2, (wh + 1) // 2), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
 
-def _warp_to_work(frame: Frame, reg: Registration, det: MotionDetector) -> tuple[np.ndarray, np.ndarray]:
-    """The frame resampled straight onto the detector's downscaled plate grid, and its coverage there."""
-    return _WorkWarp(frame, reg, det).full()
-
-
 def _register(frame: Frame, stab: Stabilizer, moving: np.ndarray | None) -> Registration:
     """One frame's registration (the stabiliser works on luma: planar frames hand theirs over as decoded)."""
     k = stab.refine_downscale
     reduced = None if k == 1 else area_reduce(frame.image, k)
     return stab.estimate(frame, moving, reduced=reduced)
-
-
-def _register_and_detect(frame: Frame, stab: Stabilizer, det: MotionDetector, moving: np.ndarray | None) -> tuple[Registration, Blobs | None]:
-    """One frame's registration and, when it registered, its blobs (None otherwise)."""
-    reg = _register(frame, stab, moving)
-    if not reg.ok:
-        return reg, None
-    # the detector warps the whole frame or only the parts around candidates
-    return reg, det.detect(_WorkWarp(frame, reg, det), frame.index, frame.time_s)
 
 
 class _Closed(Exception):
