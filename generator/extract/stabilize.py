@@ -102,9 +102,8 @@ class Stabilizer:
             is not registered.
         min_inliers: fewest supporting points for a registered frame.
         n_features: features per image for the coarse step.
-        n_points: plate corners matched by the KLT refinement (320: on the 15 captures of
-            scripts/bench_extract.py the mean registration RMS was 2.5 % above that of 400
-            corners, the worst capture's 1 % above, for a sixth less time a frame).
+        n_points: plate corners matched by the KLT refinement (fewer cost registration
+            accuracy and save time in proportion; scripts/bench_extract.py prints both).
         window_px: side of the square patch matched around each corner, plate pixels.
         min_ncc: a corner whose patch correlates less than this after matching is dropped.
         refine_passes: re-sample and re-fit rounds of the KLT refinement.
