@@ -45,6 +45,75 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return img.astype(np.float32, copy=False)
 
 
+class _Canvas:
+    """One frame's plate image in grey (and BGR), made tile by tile where the fitter reads it.
+
+    ``source`` is an image array (taken whole) or a lazy plate image: an object
+    with ``shape`` ``(H, W, 3)`` and ``region((x0, y0, x1, y1)) -> (y1 - y0, x1 - x0, 3)``
+    uint8 BGR (see ``front.PlateView``). Before reading a window the fitter calls
+    :meth:`need`, which makes the ``tile``-pixel squares under it that are not made
+    yet; other pixels are never read (they may hold an earlier frame: ``buffers``, a
+    ``dict`` kept between frames, lends the arrays again instead of zeroing 4K
+    frames anew). A window read this way holds the same samples as with the whole
+    image made beforehand.
+    """
+
+    def __init__(self, source, colour: bool, tile: int = 64, buffers: dict | None = None):
+        self.tile = int(tile)
+        if isinstance(source, np.ndarray) or not hasattr(source, "region"):
+            img = np.asarray(source)
+            self.gray = to_gray(img)
+            self.colour = img if colour and img.ndim == 3 else None
+            self.source = None
+            return
+        shape = tuple(source.shape)
+        if len(shape) != 3 or shape[2] != 3:
+            raise ValueError(f"image: expected a lazy (H, W, 3) BGR plate image, got shape {shape}")
+        H, W = shape[:2]
+        self.source = source
+        buffers = {} if buffers is None else buffers
+        if buffers.get("shape") != (H, W):
+            buffers.clear()
+            buffers["shape"] = (H, W)
+        if "gray" not in buffers:
+            buffers["gray"] = np.zeros((H, W), np.float32)
+        if colour and "colour" not in buffers:
+            buffers["colour"] = np.zeros((H, W, 3), np.uint8)
+        self.gray = buffers["gray"]
+        self.colour = buffers["colour"] if colour else None
+        self.done = np.zeros((-(-H // self.tile), -(-W // self.tile)), bool)
+
+    def need(self, A: np.ndarray, size: tuple[int, int]) -> None:
+        """Make the pixels a ``(2, 3)`` inverse-map window ``A`` of ``size`` ``(w, h)`` samples (bilinear, one pixel round)."""
+        if self.source is None:
+            return
+        w, h = size
+        u = A[0, 0] * np.array([0, w - 1, 0, w - 1]) + A[0, 1] * np.array([0, 0, h - 1, h - 1]) + A[0, 2]
+        v = A[1, 0] * np.array([0, w - 1, 0, w - 1]) + A[1, 1] * np.array([0, 0, h - 1, h - 1]) + A[1, 2]
+        H, W = self.gray.shape
+        t = self.tile
+        # a sample outside the image repeats its edge: the edge tiles cover it
+        tx0 = int(np.clip(np.floor(u.min()) - 1, 0, W - 1)) // t
+        tx1 = int(np.clip(np.ceil(u.max()) + 1, 0, W - 1)) // t + 1
+        ty0 = int(np.clip(np.floor(v.min()) - 1, 0, H - 1)) // t
+        ty1 = int(np.clip(np.ceil(v.max()) + 1, 0, H - 1)) // t + 1
+        block = self.done[ty0:ty1, tx0:tx1]
+        if block.all():
+            return
+        for r in np.flatnonzero(~block.all(axis=1)):
+            row = ~block[r]
+            # runs of missing tiles in this row, each made with one resampling
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], row.astype(np.int8), [0]])))
+            for a, b in zip(edges[::2], edges[1::2]):
+                ty, xa, xb = ty0 + r, tx0 + a, tx0 + b
+                box = (xa * t, ty * t, min(xb * t, W), min((ty + 1) * t, H))
+                img = np.asarray(self.source.region(box))
+                self.gray[box[1] : box[3], box[0] : box[2]] = to_gray(img)
+                if self.colour is not None:
+                    self.colour[box[1] : box[3], box[0] : box[2]] = img
+                self.done[ty, xa:xb] = True
+
+
 def _angle_of(forward: np.ndarray) -> np.ndarray:
     f = np.asarray(forward, dtype=np.float64)
     return np.arctan2(f[..., 1], f[..., 0])
@@ -323,6 +392,8 @@ class OrientedBoxFitter:
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
         self._last_area: dict[int, float] = {}
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
+        self._canvas: _Canvas | None = None
+        self._buffers: dict = {}  # the canvas arrays, lent again on every frame
         self._templates: dict[int, _Template] = {}
         self._retired: dict[int, _Template] = {}
         self._learned = 0
@@ -348,7 +419,10 @@ class OrientedBoxFitter:
         """Fit the boxes of one frame.
 
         Args:
-            image: ``(H, W, 3)`` BGR or ``(H, W)`` plate image of this frame.
+            image: ``(H, W, 3)`` BGR or ``(H, W)`` plate image of this frame, or a
+                lazy BGR plate image (``shape`` and ``region(box)``, see
+                ``front.PlateView``), of which only the windows around the blobs
+                and the tracks are resampled.
             blobs: the frame's moving-object detections.
             priors: the tracks' predicted states at this frame (``TrackStates``:
                 ``track_id``, ``center_px``, ``forward_px``, ``length_px``,
@@ -364,7 +438,10 @@ class OrientedBoxFitter:
             with a template the box is its template frame; :meth:`body_of` gives
             the body inside it.
         """
-        gray = to_gray(image)
+        both_colour = background is not None and len(np.shape(image)) == 3 and np.ndim(background) == 3
+        canvas = _Canvas(image, colour=both_colour, buffers=self._buffers)
+        self._canvas = canvas
+        gray = canvas.gray
         H, W = gray.shape
         if valid_mask is not None and valid_mask.shape != (H, W):
             raise ValueError(f"valid_mask: expected shape {(H, W)}, got {valid_mask.shape}")
@@ -372,8 +449,7 @@ class OrientedBoxFitter:
             blobs = merge_fragments(blobs, self.max_length_px, self.max_width_px)
         bg = self._background_gray(background)
         # colour frame and plate for the shadow test (this call only)
-        both_colour = background is not None and np.ndim(image) == 3 and np.ndim(background) == 3
-        self._colour = (np.asarray(image), np.asarray(background)) if both_colour else None
+        self._colour = (canvas.colour, np.asarray(background)) if both_colour else None
         coarse = coarse_boxes(blobs)
         label = _blob_label_lookup(blobs, (H, W))
         out: list[tuple] = []
@@ -479,6 +555,7 @@ class OrientedBoxFitter:
         body = BodyGeometry(np.zeros(2), 0.0, L, Wd, 0)
         probe = _Template(np.zeros((h, w), np.float32), np.ones((h, w), bool), body, ())
         A = probe.affine(center, a)
+        self._canvas.need(A, (w, h))
         chip = cv2.warpAffine(gray, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         fg = self._foreground_in(blobs, bi, A, (h, w), gray, bg)[0] >= 0.5
         if fg.sum() < 20:
@@ -557,7 +634,9 @@ class OrientedBoxFitter:
             if ok.sum() < 0.25 * ok.size:
                 return None
             for _ in range(self.max_iterations):
-                warped = cv2.warpAffine(gray, tpl.affine(c, a), (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+                A = tpl.affine(c, a)
+                self._canvas.need(A, (tpl.w, tpl.h))
+                warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
                 if lev.sigma > 0:
                     warped = cv2.GaussianBlur(warped, (0, 0), lev.sigma)
                 vals = warped.ravel()[idx].astype(np.float64)
@@ -585,6 +664,7 @@ class OrientedBoxFitter:
                 if abs(dp[0]) + abs(dp[1]) + abs(dp[2]) * radius < self.tolerance_px:
                     break
         A = tpl.affine(c, a)
+        self._canvas.need(A, (tpl.w, tpl.h))
         warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
         ok = self._inside(A, tpl, rr, cc, (H, W), valid_mask)
         if ok.sum() < 0.25 * ok.size:
@@ -635,6 +715,7 @@ class OrientedBoxFitter:
         """Whether the image under the aligned template looks like the background plate there."""
         A = tpl.affine(c, a)
         rr, cc = np.nonzero(tpl.mask)
+        self._canvas.need(A, (tpl.w, tpl.h))
         img = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         back = cv2.warpAffine(bg, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         x, b = img[rr, cc].astype(np.float64), back[rr, cc].astype(np.float64)
@@ -670,6 +751,7 @@ class OrientedBoxFitter:
         if bg is None:
             return fg, None, None
         src_img, src_bg = self._colour if self._colour is not None else (gray, bg)
+        self._canvas.need(A, (w, h))
         img = cv2.warpAffine(src_img, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         back = cv2.warpAffine(src_bg, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         cand, ratio = _shadow_pixels(img, back, self.shadow_ratio, _ground_gain(img, back, fg))
@@ -696,6 +778,7 @@ class OrientedBoxFitter:
 
     def _learn(self, tid, tpl: _Template, gray, bg, c, a, blobs, bi, priors, k) -> None:
         A = tpl.affine(c, a)
+        self._canvas.need(A, (tpl.w, tpl.h))
         if tpl.angle is not None:
             tpl.turned += abs(float(np.angle(np.exp(1j * (a - tpl.angle)))))
         tpl.angle = float(a)

@@ -41,6 +41,7 @@ from truebox.generator.spec import CaptureSpec
 
 __all__ = [
     "Detected",
+    "PlateView",
     "DetectionStream",
     "RegistrationError",
     "iter_detections",
@@ -83,6 +84,8 @@ class Detected:
             (``(0, 0, 3)`` when the frame is not registered). Resampled on first use:
             detection works on a downscaled grid, so a consumer that does not need
             the full-resolution image does not pay for it.
+        plate_view: the same image as a :class:`PlateView`, resampled only where it
+            is read (the box fitter reads around the vehicles alone).
         valid_mask: ``(Hp, Wp)`` bool, plate pixels the frame covers (``(0, 0)`` when
             not registered); computed on first use.
     """
@@ -93,10 +96,12 @@ class Detected:
     plate_size: tuple[int, int]
 
     @cached_property
+    def plate_view(self) -> "PlateView":
+        return PlateView(self.frame, self.registration, self.plate_size)
+
+    @property
     def plate_image(self) -> np.ndarray:
-        if not self.registration.ok:
-            return np.zeros((0, 0, 3), np.uint8)
-        return warp_to_plate(_bgr(self.frame), self.registration, self.plate_size)
+        return self.plate_view.full()
 
     @cached_property
     def valid_mask(self) -> np.ndarray:
@@ -104,6 +109,53 @@ class Detected:
             return np.zeros((0, 0), bool)
         h, w = self.frame.image.shape[:2]
         return valid_mask_for(self.registration, (w, h), self.plate_size)
+
+
+class PlateView:
+    """One registered frame on the plate grid at full resolution, resampled where it is read.
+
+    ``shape`` is ``(Hp, Wp, 3)``; :meth:`region` resamples one rectangle,
+    :meth:`full` (or ``np.asarray``) the whole grid, once. The frame's colour
+    conversion is made on first use and kept for later reads. An unregistered
+    frame has shape ``(0, 0, 3)``.
+    """
+
+    def __init__(self, frame: Frame, registration: Registration, plate_size: tuple[int, int]):
+        self.frame = frame
+        self.registration = registration
+        self.plate_size = (int(plate_size[0]), int(plate_size[1]))
+        ok = registration.ok
+        self.shape = (self.plate_size[1], self.plate_size[0], 3) if ok else (0, 0, 3)
+        self._bgr: np.ndarray | None = None
+        self._full: np.ndarray | None = None
+
+    def _source(self) -> np.ndarray:
+        if self._bgr is None:
+            self._bgr = _bgr(self.frame)
+        return self._bgr
+
+    def region(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """``(y1 - y0, x1 - x0, 3)`` uint8 BGR: the plate rectangle ``(x0, y0, x1, y1)`` (x1, y1 exclusive)."""
+        if not self.registration.ok:
+            raise ValueError(f"frame {self.frame.index}: not registered ({self.registration.reason}), it has no plate image")
+        if self._full is not None:
+            x0, y0, x1, y1 = box
+            return self._full[y0:y1, x0:x1]
+        return warp_to_plate(self._source(), self.registration, self.plate_size, region=box)
+
+    def full(self) -> np.ndarray:
+        """``(Hp, Wp, 3)`` uint8 BGR, the whole plate grid (made once)."""
+        if self._full is None:
+            if not self.registration.ok:
+                self._full = np.zeros((0, 0, 3), np.uint8)
+            else:
+                self._full = warp_to_plate(self._source(), self.registration, self.plate_size)
+            self._bgr = None
+        return self._full
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        img = self.full()
+        return img if dtype is None else img.astype(dtype)
 
 
 def _bgr(frame: Frame) -> np.ndarray:

@@ -42,7 +42,7 @@ class FrameInput:
 
     frame: int
     time_s: float
-    image: np.ndarray  # (H, W, 3) BGR or (H, W) grey plate image
+    image: np.ndarray  # (H, W, 3) BGR or (H, W) grey plate image, or a lazy BGR one (front.PlateView)
     blobs: Blobs
     valid_mask: np.ndarray | None = None  # (H, W) bool
     background: np.ndarray | None = None  # (H, W[, 3]) background plate
@@ -134,7 +134,7 @@ def track_frames(
         if fr.time_s <= last_time:
             raise ValueError(f"frame {fr.frame}: time {fr.time_s} s is not after the previous frame's {last_time} s")
         last_time = fr.time_s
-        h, w = np.asarray(fr.image).shape[:2]
+        h, w = fr.image.shape[:2]
         if tracker is None:
             tracker = Tracker(plate_size=(w, h))
         plate_size = (w, h)
@@ -662,7 +662,7 @@ def run_extract(spec, out_dir, *, overlay: bool = False, progress: bool = True) 
             if not det.registration.ok:
                 continue
             yield FrameInput(
-                frame=int(det.frame.index), time_s=float(det.frame.time_s), image=det.plate_image, blobs=det.blobs,
+                frame=int(det.frame.index), time_s=float(det.frame.time_s), image=det.plate_view, blobs=det.blobs,
                 valid_mask=det.valid_mask, background=plate_bg,
             )  # fmt: skip
 

@@ -511,20 +511,33 @@ class _PatchTemplates:
         return apply_homography(Hinv, p[good] + d[good]), p[good]
 
 
-def warp_to_plate(image: np.ndarray, registration: Registration, plate_size: tuple[int, int]) -> np.ndarray:
-    """Resample a frame onto the plate grid.
+def warp_to_plate(
+    image: np.ndarray, registration: Registration, plate_size: tuple[int, int], region: tuple[int, int, int, int] | None = None
+) -> np.ndarray:
+    """Resample a frame onto the plate grid, whole or one rectangle of it.
 
     Args:
         image: ``(H, W[, C])`` frame pixels.
         registration: its registration (``ok`` must be True).
         plate_size: ``(width, height)`` of the plate, pixels.
+        region: ``(x0, y0, x1, y1)`` plate pixels (x1, y1 exclusive, inside the plate):
+            only that rectangle is resampled (the same samples as that crop of the whole).
 
     Returns:
-        ``(Hp, Wp[, C])`` same dtype; plate pixels the frame does not cover are 0.
+        ``(Hp, Wp[, C])``, or ``(y1 - y0, x1 - x0[, C])`` with ``region``; same dtype;
+        plate pixels the frame does not cover are 0.
     """
     if not registration.ok:
         raise ValueError(f"cannot warp an unregistered frame ({registration.reason})")
-    return cv2.warpPerspective(image, registration.H_plate_from_frame, tuple(int(x) for x in plate_size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    H = registration.H_plate_from_frame
+    size = tuple(int(x) for x in plate_size)
+    if region is not None:
+        x0, y0, x1, y1 = (int(x) for x in region)
+        if not (0 <= x0 < x1 <= size[0] and 0 <= y0 < y1 <= size[1]):
+            raise ValueError(f"region {region} is not a non-empty rectangle inside the {size[0]}x{size[1]} plate")
+        H = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]]) @ H
+        size = (x1 - x0, y1 - y0)
+    return cv2.warpPerspective(image, H, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
 
 def valid_mask_for(registration: Registration, frame_size: tuple[int, int], plate_size: tuple[int, int], margin_px: int = 2) -> np.ndarray:

@@ -539,3 +539,35 @@ def test_three_pieces_of_one_vehicle_keep_every_row():
     assert len(out) == 20 * len(set(out.track_id.tolist()))  # one row per frame and track: no piece's rows lost
     assert out.length_px.max() <= 136.0 + 1e-9
     assert set(np.round(out.length_px, 6).tolist()) <= {136.0, 76.0, 60.0, 40.0, 36.0}
+
+
+class _CroppedView:
+    """A lazy plate image over a whole array that records which rectangles were asked for."""
+
+    def __init__(self, image: np.ndarray, asked: list):
+        self.image, self.shape, self.asked = image, image.shape, asked
+
+    def region(self, box):
+        self.asked.append(tuple(int(x) for x in box))
+        x0, y0, x1, y1 = box
+        return self.image[y0:y1, x0:x1]
+
+
+def test_a_lazy_plate_image_gives_the_same_tracks_reading_only_around_the_vehicles():
+    """Fitting from a plate image resampled only where the fitter reads equals fitting from the whole image."""
+    rng = np.random.default_rng(5)
+    L, Wd = 4.5, 1.8
+    gap_px = Wd * PX_PER_M + 1.0
+    a = Actor(vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 215), L, Wd, straight(230, 200, 0.0, 60.0))
+    b = Actor(vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 60), L, Wd, straight(90, 200 + gap_px, 0.0, 125.0))
+    frames, _, _ = render_scene([a, b], 1.5, seed=6)
+    background = _bgr(textured(np.random.default_rng(6), PLATE[1], PLATE[0]))  # colour: the shadow test reads colour too
+    whole = [FrameInput(f.frame, f.time_s, _bgr(f.image), f.blobs, background=background) for f in frames]
+    asked: list = []
+    lazy = [FrameInput(f.frame, f.time_s, _CroppedView(f.image, asked), f.blobs, background=background) for f in whole]
+    p_whole, p_lazy = track_frames(whole), track_frames(lazy)
+    assert len(p_whole) > 40
+    for name in ("frame", "track_id", "center_px", "angle_rad", "length_px", "width_px", "score", "truncated", "occluded"):
+        np.testing.assert_array_equal(getattr(p_lazy, name), getattr(p_whole, name), err_msg=name)
+    area = sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in asked) / (len(frames) * PLATE[0] * PLATE[1])
+    assert 0.0 < area < 0.5  # two cars on a 32 x 20 m plate: most of it is never resampled

@@ -111,3 +111,19 @@ def test_warp_and_valid_mask_cover_the_frame_footprint():
     assert out[60:140, 110:290].min() == 200 and out[:40].max() == 0
     m = valid_mask_for(reg, (200, 100), (W, H), margin_px=2)
     assert m[55:145, 105:295].all() and not m[:50].any() and not m[:, :100].any()
+
+
+def test_a_region_of_the_warp_is_that_crop_of_the_whole(plate):
+    Hpf = _H(3.0, 1.02, 4.0, 7.3, -5.1)
+    img = cv2.warpPerspective(plate, np.linalg.inv(Hpf), (plate.shape[1], plate.shape[0]))
+    reg = Registration(Hpf, 100, 0.0, True)
+    size = (plate.shape[1], plate.shape[0])
+    whole = warp_to_plate(img, reg, size)
+    for box in [(0, 0, 64, 64), (37, 11, 190, 97), (size[0] - 50, size[1] - 30, size[0], size[1])]:
+        x0, y0, x1, y1 = box
+        part = warp_to_plate(img, reg, size, region=box)
+        assert part.shape == whole[y0:y1, x0:x1].shape
+        # the same samples, up to the rounding of the shifted coordinates in the interpolation table
+        assert np.abs(part.astype(int) - whole[y0:y1, x0:x1]).max() <= 1
+    with pytest.raises(ValueError, match="region"):
+        warp_to_plate(img, reg, size, region=(10, 10, size[0] + 1, 20))
