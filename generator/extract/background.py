@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from truebox.generator.extract.channels import channel_max
 from truebox.generator.extract.stabilize import valid_mask_for, warp_to_plate
 from truebox.generator.extract.types import Frame, Registration
 
@@ -165,7 +166,7 @@ def gain_code(
     nearest_fill(code, valid)
     med = _median(code, window_px)
     if fine_window_px:
-        off = cv2.absdiff(code, med).max(axis=2) > 10  # > ~15 % off the coarse gain
+        off = channel_max(cv2.absdiff(code, med)) > 10  # > ~15 % off the coarse gain
         off = cv2.dilate(off.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & valid
         code[off] = med[off]
         med = _median(code, fine_window_px)

@@ -57,6 +57,7 @@ import cv2
 import numpy as np
 
 from truebox.generator.extract.background import _LOG_PLUS_8, GAIN_CODE_SCALE, BackgroundModel, gain_code, neutral_fill, ratio_code
+from truebox.generator.extract.channels import channel_max, channel_mean
 from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
 from truebox.generator.spec import VehicleClass
@@ -879,9 +880,9 @@ class MotionDetector:
         x0, y0, x1, y1 = max(0, x - 1), max(0, y - 1), min(self.work_size[0], x + w + 1), min(self.work_size[1], y + h + 1)
         f, b = self._fn[y0:y1, x0:x1], self._bg8[y0:y1, x0:x1]
         k3 = np.ones((3, 3), np.uint8)
-        above = cv2.dilate(cv2.subtract(f, b).max(axis=2), k3)
-        below = cv2.dilate(cv2.subtract(b, f).max(axis=2), k3)
-        rng = cv2.subtract(self._bg_max[y0:y1, x0:x1], self._bg_min[y0:y1, x0:x1]).max(axis=2)
+        above = cv2.dilate(channel_max(cv2.subtract(f, b)), k3)
+        below = cv2.dilate(channel_max(cv2.subtract(b, f)), k3)
+        rng = channel_max(cv2.subtract(self._bg_max[y0:y1, x0:x1], self._bg_min[y0:y1, x0:x1]))
         r, c = y - y0, x - x0
         above, below, rng = above[r : r + h, c : c + w][line], below[r : r + h, c : c + w][line], rng[r : r + h, c : c + w][line]
         return (above > hi_line) & (below > hi_line) & (rng <= hi_line)
@@ -1091,7 +1092,7 @@ class MotionDetector:
         inside = np.zeros(f.shape[:2], bool)
         inside[y - y0 : y - y0 + h, x - x0 : x - x0 + w] = crop
         lr = np.log((f + 8.0) / (b + 8.0))
-        lm = lr.mean(axis=2)
+        lm = channel_mean(lr)
         # the ring is ground only: other foreground (a neighbour, the rest of a cut vehicle) would lift the fit
         ring = ~cv2.dilate(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool) & self._valid_now[y0:y1, x0:x1]
         ring &= self._low[y0:y1, x0:x1] == 0
@@ -1112,10 +1113,10 @@ class MotionDetector:
                 wgt = np.where(known, np.clip(1.0 - res * res, 0.0, None) ** 2, 0.0)  # Tukey biweight
             surf = (A @ coef).reshape(hh, ww).astype(np.float32)
             relit = f * np.exp(-surf)[:, :, None]
-            d = np.abs(relit - b).max(axis=2)
+            d = channel_max(np.abs(relit - b))
             lit = d <= lo[y0:y1, x0:x1]
-        fy = f.mean(axis=2)
-        by = b.mean(axis=2)
+        fy = channel_mean(f)
+        by = channel_mean(b)
         hf = fy - cv2.GaussianBlur(fy, (0, 0), 2.0)
         hb = by - cv2.GaussianBlur(by, (0, 0), 2.0)
         win = (self._ncc_win, self._ncc_win)
@@ -1124,7 +1125,7 @@ class MotionDetector:
         vf = np.maximum(cv2.blur(hf * hf, win) - mf * mf, 0.0)
         vb = np.maximum(cv2.blur(hb * hb, win) - mb * mb, 0.0)
         ncc = cov / np.sqrt(vf * vb + 1e-6)
-        chroma = np.abs(lr - lm[:, :, None]).max(axis=2)
+        chroma = channel_max(np.abs(lr - lm[:, :, None]))
         # texture well above the noise, at the amplitude a dimmed copy of the ground has
         amp = np.sqrt(vf / np.maximum(vb, 1e-6))
         follows = (ncc >= self.ground_ncc) & (chroma <= self.ground_chroma) & (vb >= 4.0) & (amp >= 0.2) & (amp <= 1.5)
@@ -1169,8 +1170,8 @@ class MotionDetector:
             gx, gy = cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3)
             mag = np.hypot(gx, gy)
             if mag.ndim == 3:  # colour edges: a red car on grey asphalt has little grey-level edge
-                across = np.abs(gx * nx[:, :, None] + gy * ny[:, :, None]).max(axis=2)
-                return mag.max(axis=2), across
+                across = channel_max(np.abs(gx * nx[:, :, None] + gy * ny[:, :, None]))
+                return channel_max(mag), across
             return mag, np.abs(gx * nx + gy * ny)
 
         # The texture level comes from the background's ring only: a neighbouring

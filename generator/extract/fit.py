@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from truebox.generator.extract.channels import channel_max, channel_mean
 from truebox.generator.extract.types import Blobs, OrientedBoxes
 
 __all__ = ["OrientedBoxFitter", "BodyGeometry", "body_from_coverage", "coarse_boxes", "merge_fragments", "to_gray"]
@@ -114,6 +115,21 @@ class _Canvas:
                 self.done[ty, xa:xb] = True
 
 
+def _normal_equations(rows: np.ndarray, weights: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(J^T W J, J^T W e)`` of a weighted least-squares step, ``rows`` being ``J^T`` ``(k, N)``.
+
+    Made from dot products of contiguous vectors: for a few columns and many
+    pixels a general matrix product is several times slower.
+    """
+    k = rows.shape[0]
+    weighted = rows * weights
+    H = np.empty((k, k))
+    for i in range(k):
+        for j in range(i, k):
+            H[i, j] = H[j, i] = np.dot(weighted[i], rows[j])
+    return H, np.array([np.dot(weighted[i], e) for i in range(k)])
+
+
 def _angle_of(forward: np.ndarray) -> np.ndarray:
     f = np.asarray(forward, dtype=np.float64)
     return np.arctan2(f[..., 1], f[..., 0])
@@ -197,6 +213,7 @@ class _Level:
     tn: np.ndarray  # (N,) normalised template at the mask pixels
     sd: np.ndarray  # (N, 3) steepest-descent images
     xy: np.ndarray  # (N, 2) body coordinates of the mask pixels
+    sd_t: np.ndarray  # (3, N) the steepest-descent images, each one contiguous (for the normal equations)
 
 
 class _Template:
@@ -239,7 +256,7 @@ class _Template:
             gy, gx = np.gradient(tn_img.astype(np.float64))
             gxs, gys = gx[rr, cc], gy[rr, cc]
             sdi = np.stack([gxs, gys, -xy[:, 1] * gxs + xy[:, 0] * gys], axis=1)
-            levels.append(_Level(s, tn_img[rr, cc], sdi, xy))
+            levels.append(_Level(s, tn_img[rr, cc], sdi, xy, np.ascontiguousarray(sdi.T)))
         self.levels = levels
         self.chip = chip
 
@@ -642,16 +659,17 @@ class OrientedBoxFitter:
                 vals = warped.ravel()[idx].astype(np.float64)
                 wn = wts_prev * ok
                 sw = max(wn.sum(), 1e-9)
-                mu = (wn * vals).sum() / sw
-                sd = np.sqrt((wn * (vals - mu) ** 2).sum() / sw) + 1e-6
-                e = (vals - mu) / sd - lev.tn
+                mu = np.dot(wn, vals) / sw
+                vals -= mu
+                sd = np.sqrt(np.dot(wn, vals * vals) / sw) + 1e-6
+                e = vals / sd - lev.tn
                 ae = np.abs(e)
-                wts = np.where(ae <= self.huber, 1.0, self.huber / np.maximum(ae, 1e-12)) * ok
+                # Huber weights: 1 inside the threshold, threshold / |e| outside it
+                wts = np.minimum(self.huber / np.maximum(ae, 1e-12), 1.0) * ok
                 wts_prev = (ae <= 3.0 * self.huber).astype(np.float64)
-                sd = lev.sd[:, :2] if fix_angle else lev.sd
-                sdw = sd * wts[:, None]
+                rows = lev.sd_t[:2] if fix_angle else lev.sd_t
                 try:
-                    dp = np.linalg.solve(sdw.T @ sd, sdw.T @ e)
+                    dp = np.linalg.solve(*_normal_equations(rows, wts, e))
                 except np.linalg.LinAlgError:
                     return None
                 if fix_angle:
@@ -1479,8 +1497,8 @@ def _ground_gain(img: np.ndarray, back: np.ndarray, fg: np.ndarray, min_pixels: 
     out = np.asarray(fg) < 0.02
     if out.sum() < min_pixels:
         return 1.0
-    gi = img.mean(axis=2) if img.ndim == 3 else img
-    gb = back.mean(axis=2) if back.ndim == 3 else back
+    gi = channel_mean(img) if img.ndim == 3 else img
+    gb = channel_mean(back) if back.ndim == 3 else back
     r = gi[out] / np.maximum(gb[out], 4.0)
     return float(np.clip(np.median(r), 0.2, 5.0))
 
@@ -1507,12 +1525,12 @@ def _shadow_pixels(img: np.ndarray, back: np.ndarray, ratio: tuple[float, float]
     back = np.asarray(back, dtype=np.float32) * np.float32(gain)
     if img.ndim == 3:
         r = img / np.maximum(back, 4.0)
-        lum = r.mean(axis=2)
+        lum = channel_mean(r)
         # every channel dimmed by the same factor, within the grey levels that 4:2:0 chroma
         # and compression noise leave in dark pixels (a ratio alone amplifies them there)
-        dev = np.abs(img - lum[..., None] * back).max(axis=2)
-        neutral = dev <= 0.2 * lum * back.mean(axis=2) + 10.0
-        gi, gb = img.mean(axis=2), back.mean(axis=2)
+        dev = channel_max(np.abs(img - lum[..., None] * back))
+        gi, gb = channel_mean(img), channel_mean(back)
+        neutral = dev <= 0.2 * lum * gb + 10.0
     else:
         lum = img / np.maximum(back, 4.0)
         neutral = np.ones(img.shape, bool)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+from threadpoolctl import threadpool_limits
 
 from truebox.generator.extract.fit import OrientedBoxFitter
 from truebox.generator.extract.track import Tracker, TrackStates
@@ -638,7 +639,17 @@ def run_extract(spec, out_dir, *, overlay: bool = False, progress: bool = True) 
 
     Returns:
         The path of ``tracks.parquet``. Nothing is left half-written when the run fails.
+
+    BLAS runs on one thread meanwhile (restored after): decoding, registration and
+    detection already keep the cores busy in threads of their own, and the
+    fitter's many small products are slower split across threads that must wait
+    for a core.
     """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_extract(spec, out_dir, overlay=overlay, progress=progress)
+
+
+def _run_extract(spec, out_dir, *, overlay: bool, progress: bool) -> Path:
     from truebox.generator.extract import front
     from truebox.generator.spec import spec_hash
 
