@@ -49,6 +49,7 @@ __all__ = [
     "load_plate",
     "check_plate_size",
     "median_background",
+    "prefetch",
     "REGISTRATION_FILE",
     "DETECTIONS_FILE",
     "OVERLAY_FILE",
@@ -218,15 +219,21 @@ def median_background(
 # -- streaming ------------------------------------------------------------------
 
 
-def _prefetch(items: Iterable, depth: int, name: str = "truebox-decode") -> Iterator:
-    """Iterate ``items`` in a background thread, at most ``depth`` ahead; its errors re-raise here."""
+def prefetch(items: Iterable, depth: int, name: str = "truebox-decode") -> Iterator:
+    """Iterate ``items`` in a background thread, at most ``depth`` ahead; its errors re-raise here.
+
+    Closing the returned iterator (or leaving it early) stops the thread, which
+    then closes the iterator of ``items`` it was running (a generator's
+    ``finally`` runs there).
+    """
     q: queue.Queue = queue.Queue(maxsize=max(1, depth))
     done = object()
     stop = threading.Event()
 
     def work() -> None:
+        it = iter(items)
         try:
-            for x in items:
+            for x in it:
                 while not stop.is_set():
                     try:
                         q.put(x, timeout=0.1)
@@ -238,6 +245,13 @@ def _prefetch(items: Iterable, depth: int, name: str = "truebox-decode") -> Iter
             q.put(done)
         except BaseException as exc:  # handed to the consumer, which re-raises it
             q.put(exc)
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                try:
+                    close()
+                except Exception:  # a failure while closing must not hide the stream's own outcome
+                    log.exception("closing %s", name)
 
     t = threading.Thread(target=work, name=name, daemon=True)
     t.start()
@@ -413,7 +427,7 @@ class _Masks:
 
 def _registered(src: FrameSource, stab: Stabilizer, masks: _Masks, lag: int) -> Iterator[tuple[Frame, Registration]]:
     """``(frame, registration)`` of each decoded frame, the mask of the frame ``lag`` before leaving moving objects out."""
-    frames = _prefetch(src, depth=3)
+    frames = prefetch(src, depth=3)
     try:
         for i, frame in enumerate(frames):
             moving = masks.take() if i >= lag else None
@@ -547,7 +561,7 @@ def _stream(src, stab, det, plate_size, grow, bad, max_bad_fraction, progress, s
     expected = src.expected_frames()
     seen = 0
     masks = _Masks()
-    registered = _prefetch(_registered(src, stab, masks, lag), depth=lag, name="truebox-register")
+    registered = prefetch(_registered(src, stab, masks, lag), depth=lag, name="truebox-register")
     pairs: Iterable[tuple[Frame, Registration]] = registered
     if progress:
         from tqdm import tqdm

@@ -668,7 +668,9 @@ def _run_extract(spec, out_dir, *, overlay: bool, progress: bool) -> Path:
     plate_bg = background.image
 
     def frames():
-        for det in front.iter_detections(spec, progress=progress, background=background):
+        # detection runs in a thread of its own too, a frame or two ahead of the fitter
+        stream = front.iter_detections(spec, progress=progress, background=background)
+        for det in front.prefetch(stream, depth=2, name="truebox-detect"):
             regs.append(det.registration)
             if not det.registration.ok:
                 continue

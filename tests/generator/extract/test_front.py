@@ -334,3 +334,27 @@ def test_an_error_in_the_stabiliser_thread_reaches_the_reader(capture, monkeypat
         for d in iter_detections(load_spec(capture[0]), progress=False):
             seen.append(d.frame.index)
     assert seen == [0, 1, 2, 3]
+
+
+def test_prefetch_closes_the_generator_it_runs_and_hands_on_its_error():
+    from truebox.generator.extract.front import prefetch
+
+    closed = []
+
+    def numbers():
+        try:
+            yield from range(100)
+        finally:
+            closed.append(True)
+
+    it = prefetch(numbers(), depth=2, name="test-prefetch")
+    assert [next(it), next(it)] == [0, 1]
+    it.close()  # the thread stops, and the generator's finally runs before close returns
+    assert closed == [True]
+
+    def failing():
+        yield 1
+        raise ValueError("frame 1: broken")
+
+    with pytest.raises(ValueError, match="frame 1: broken"):
+        list(prefetch(failing(), depth=1, name="test-prefetch"))
