@@ -210,16 +210,17 @@ class BodyGeometry:
 @dataclass(frozen=True)
 class _Level:
     sigma: float
-    tn: np.ndarray  # (N,) normalised template at the mask pixels
-    sd: np.ndarray  # (N, 3) steepest-descent images
-    xy: np.ndarray  # (N, 2) body coordinates of the mask pixels
-    sd_t: np.ndarray  # (3, N) the steepest-descent images, each one contiguous (for the normal equations)
+    tn: np.ndarray  # (n,) normalised template at the alignment's pixels (see _Template.srr)
+    sd: np.ndarray  # (n, 3) steepest-descent images there
+    xy: np.ndarray  # (n, 2) body coordinates of those pixels
+    sd_t: np.ndarray  # (3, n) the steepest-descent images, each one contiguous (for the normal equations)
 
 
 class _Template:
     """One track's appearance in its own body-aligned frame (mutable while it is being learned)."""
 
-    def __init__(self, chip: np.ndarray, mask: np.ndarray, body: BodyGeometry, sigmas: tuple[float, ...]):
+    def __init__(self, chip: np.ndarray, mask: np.ndarray, body: BodyGeometry, sigmas: tuple[float, ...], max_pixels: int = 0):
+        self.max_pixels = int(max_pixels)
         self.sum = chip.astype(np.float64)
         self.count = 1
         self.mask = mask
@@ -246,7 +247,14 @@ class _Template:
         chip = (self.sum / self.count).astype(np.float32)
         rr, cc = np.nonzero(self.mask)
         self.rr, self.cc, self.flat = rr, cc, rr * self.w + cc
-        xy = np.stack([cc - self.cx, rr - self.cy], axis=1).astype(np.float64)
+        # the alignment reads every pixel of the mask, or of a regular sub-grid of it when
+        # the mask holds more than max_pixels (a vehicle at 4K): a step's precision grows
+        # only with the square root of the pixels, its cost in proportion
+        stride = max(1, int(np.sqrt(rr.size / self.max_pixels))) if self.max_pixels > 0 else 1
+        keep = ((rr % stride) == 0) & ((cc % stride) == 0) if stride > 1 else np.ones(rr.size, bool)
+        srr, scc = rr[keep], cc[keep]
+        self.srr, self.scc, self.sflat = srr, scc, srr * self.w + scc
+        xy = np.stack([scc - self.cx, srr - self.cy], axis=1).astype(np.float64)
         levels = []
         for s in self.sigmas:
             t = cv2.GaussianBlur(chip, (0, 0), s) if s > 0 else chip
@@ -254,9 +262,9 @@ class _Template:
             mu, sd = vals.mean(), vals.std() + 1e-6
             tn_img = (t - mu) / sd
             gy, gx = np.gradient(tn_img.astype(np.float64))
-            gxs, gys = gx[rr, cc], gy[rr, cc]
+            gxs, gys = gx[srr, scc], gy[srr, scc]
             sdi = np.stack([gxs, gys, -xy[:, 1] * gxs + xy[:, 0] * gys], axis=1)
-            levels.append(_Level(s, tn_img[rr, cc], sdi, xy, np.ascontiguousarray(sdi.T)))
+            levels.append(_Level(s, tn_img[srr, scc], sdi, xy, np.ascontiguousarray(sdi.T)))
         self.levels = levels
         self.chip = chip
 
@@ -334,6 +342,10 @@ class OrientedBoxFitter:
             drops the pixels found to be ground or cast shadow (see :meth:`_refine_mask`).
         stable_area: relative blob-area change between two frames below which a
             new track is taken as fully in view and its template is cut.
+        align_pixels: a template mask with at least four times this many pixels is
+            aligned on every ``k``-th row and column of it (the largest ``k`` that
+            leaves this many or more; 0: every pixel). The score and the inliers are
+            still measured on every pixel.
     """
 
     def __init__(
@@ -372,6 +384,7 @@ class OrientedBoxFitter:
         px_per_m: float | None = None,
         edge_slack_m: float = 0.4,
         min_turn_speed_pxps: float = 20.0,
+        align_pixels: int = 6000,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -404,6 +417,7 @@ class OrientedBoxFitter:
         self.mask_refine_at = tuple(int(n) for n in mask_refine_at)
         self.max_shadow_turn_deg = float(max_shadow_turn_deg)
         self.min_turn_speed_pxps = float(min_turn_speed_pxps)
+        self.align_pixels = int(align_pixels)
         # how far inside a mask's edge a shadow band may start (the detector grows its masks in metres)
         self.edge_slack_px = max(4.0, edge_slack_m * px_per_m) if px_per_m else 4.0
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
@@ -588,7 +602,7 @@ class OrientedBoxFitter:
         if g:
             op = cv2.dilate if self.mask_grow_px > 0 else cv2.erode
             fg = op(fg.astype(np.uint8), np.ones((2 * g + 1, 2 * g + 1), np.uint8)).astype(bool)
-        tpl = _Template(chip, fg, body, self.sigmas)
+        tpl = _Template(chip, fg, body, self.sigmas, self.align_pixels)
         self._templates[int(tid)] = tpl
         self._last_area.pop(int(tid), None)
         return tpl
@@ -642,21 +656,26 @@ class OrientedBoxFitter:
         H, W = gray.shape
         c = np.array(center, dtype=np.float64)
         a = float(angle)
-        wts_prev = np.ones(int(tpl.mask.sum()))
+        srr, scc, sidx = tpl.srr, tpl.scc, tpl.sflat
+        wts_prev = np.ones(srr.size)
         rr, cc, idx = tpl.rr, tpl.cc, tpl.flat
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         radius = 0.5 * max(tpl.w, tpl.h)
         for lev in tpl.levels:
-            ok = self._inside(tpl.affine(c, a), tpl, rr, cc, (H, W), valid_mask)
+            ok = self._inside(tpl.affine(c, a), tpl, srr, scc, (H, W), valid_mask)
             if ok.sum() < 0.25 * ok.size:
                 return None
             for _ in range(self.max_iterations):
                 A = tpl.affine(c, a)
                 self._canvas.need(A, (tpl.w, tpl.h))
-                warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
                 if lev.sigma > 0:
-                    warped = cv2.GaussianBlur(warped, (0, 0), lev.sigma)
-                vals = warped.ravel()[idx].astype(np.float64)
+                    warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+                    vals = cv2.GaussianBlur(warped, (0, 0), lev.sigma).ravel()[sidx].astype(np.float64)
+                else:
+                    # unblurred: sample the alignment's pixels alone instead of the whole window
+                    map_u = (A[0, 0] * scc + A[0, 1] * srr + A[0, 2]).astype(np.float32)[None]
+                    map_v = (A[1, 0] * scc + A[1, 1] * srr + A[1, 2]).astype(np.float32)[None]
+                    vals = cv2.remap(gray, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
                 wn = wts_prev * ok
                 sw = max(wn.sum(), 1e-9)
                 mu = np.dot(wn, vals) / sw

@@ -70,13 +70,14 @@ def textured(rng, h, w, amp=30.0, base=120.0):
     return n / n.std() * amp + base
 
 
-def test_alignment_recovers_sub_pixel_pose_and_yaw_sign():
+@pytest.mark.parametrize("align_pixels", [6000, 300])  # every mask pixel; a sub-grid of the mask
+def test_alignment_recovers_sub_pixel_pose_and_yaw_sign(align_pixels):
     """A textured body moved by a known sub-pixel shift and a 2 degree turn: a translation-only or mirrored fit fails this."""
     rng = np.random.default_rng(0)
     H, W = 160, 240
     plate = textured(rng, H, W)
     body = textured(rng, H, W, amp=40, base=200)
-    fitter = OrientedBoxFitter()
+    fitter = OrientedBoxFitter(align_pixels=align_pixels)
     tracker = Tracker(min_hits=1)
     poses = [(np.array([100.0 + 3.1 * k, 80.0 + 0.7 * k]), np.deg2rad(10.0 + 0.5 * k)) for k in range(6)]
     got = []
@@ -92,6 +93,8 @@ def test_alignment_recovers_sub_pixel_pose_and_yaw_sign():
         st = tracker.update(boxes, k / 30.0)
         if fitter.has_template(int(st.track_id[0])):
             got.append((k, st.center_px[0].copy(), st.angle_rad[0]))
+    tpl = fitter._templates[int(st.track_id[0])]
+    assert (tpl.srr.size < tpl.rr.size / 4) == (align_pixels == 300)  # the sub-grid is used where asked for
     assert len(got) >= 3
     k0, c0, a0 = got[0]
     for k, c, a in got[1:]:
