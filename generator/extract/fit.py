@@ -969,15 +969,10 @@ def _shadow_excess(core: np.ndarray, shadow: np.ndarray, skip: int = 4, lead: np
         c, sh = (core, shadow) if axis == 0 else (core.T, shadow.T)
         ld = None if lead is None else (lead if axis == 0 else lead.T)
         lines = _central(rows if axis == 0 else cols)
-        lo = np.zeros(lines.size)
-        hi = np.zeros(lines.size)
-        for n, i in enumerate(lines):
-            on = np.flatnonzero(c[i])
-            if on.size:
-                seg = sh[i, on[0] : on[-1] + 1]
-                lseg = None if ld is None else ld[i, on[0] : on[-1] + 1]
-                lo[n] = _edge_run(seg, skip, lseg)
-                hi[n] = _edge_run(seg[::-1], skip, None if lseg is None else lseg[::-1])
+        first, last = _extent(c[lines])
+        lsub = None if ld is None else ld[lines]
+        lo = _edge_runs(sh[lines], first, last, skip, lsub).astype(np.float64)
+        hi = _edge_runs(sh[lines], first, last, skip, lsub, reverse=True).astype(np.float64)
         d_lo, d_hi = float(np.median(lo)), float(np.median(hi))
         out += [max(d_lo - d_hi, 0.0), max(d_hi - d_lo, 0.0)]
     return tuple(out)
@@ -1036,21 +1031,50 @@ def _trim_cast_shadow(
             if depth < 1 or not sides[2 * axis + side]:
                 continue
             trimmed[2 * axis + side] = True
-            for n in range(c.shape[0]):
-                on = np.flatnonzero(c[n])
-                if on.size == 0:
-                    continue
-                seg = sh[n, on[0] : on[-1] + 1]
-                lseg = None if ld is None else ld[n, on[0] : on[-1] + 1]
-                if side == 0:
-                    cut = min(_edge_run(seg, skip, lseg), depth)
-                    if cut:
-                        target[n, : on[0] + cut] = 0.0
-                else:
-                    cut = min(_edge_run(seg[::-1], skip, None if lseg is None else lseg[::-1]), depth)
-                    if cut:
-                        target[n, on[-1] - cut + 1 :] = 0.0
+            first, last = _extent(c)
+            cut = np.minimum(_edge_runs(sh, first, last, skip, ld, reverse=bool(side)), depth)
+            col = np.arange(c.shape[1])[None, :]
+            # each line's band is cleared from the map's edge inwards (nothing on a line without a cut)
+            clear = (col < (first + cut)[:, None]) if side == 0 else (col > (last - cut)[:, None])
+            target[clear & (cut > 0)[:, None]] = 0.0
     return cov, tuple(trimmed)
+
+
+def _extent(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and last True column of each row of a bool ``(n, L)`` array (``(0, -1)`` for an empty row)."""
+    has = lines.any(axis=1)
+    first = np.where(has, np.argmax(lines, axis=1), 0)
+    last = np.where(has, lines.shape[1] - 1 - np.argmax(lines[:, ::-1], axis=1), -1)
+    return first, last
+
+
+def _edge_runs(
+    lines: np.ndarray, first: np.ndarray, last: np.ndarray, skip: int, lead: np.ndarray | None = None, reverse: bool = False
+) -> np.ndarray:
+    """:func:`_edge_run` of every row's part ``first[i]..last[i]`` of ``lines`` (read backwards with ``reverse``), at once.
+
+    Args:
+        lines: ``(n, L)`` bool; lead: ``(n, L)`` bool or None, cut the same way.
+        first, last: ``(n,)`` column ranges (an empty range gives 0).
+
+    Returns:
+        ``(n,)`` int depths.
+    """
+    n, L = lines.shape
+    length = np.maximum(last - first + 1, 0)
+    if n == 0 or length.max() == 0:
+        return np.zeros(n, np.int64)
+    j = np.arange(int(length.max()) + skip + 2)  # every line ends in more than skip False samples
+    cols = (last[:, None] - j[None, :]) if reverse else (first[:, None] + j[None, :])
+    seg = (j[None, :] < length[:, None]) & lines[np.arange(n)[:, None], np.clip(cols, 0, L - 1)]
+    start = skip if lead is None else skip + _edge_runs(lead, first, last, skip, None, reverse)
+    has = seg.any(axis=1)
+    first_on = np.argmax(seg, axis=1)
+    # the last True at or before each sample; the run ends at the first gap of more than skip samples
+    last_on = np.maximum.accumulate(np.where(seg, j[None, :], -1), axis=1)
+    gap = (j[None, :] - last_on >= skip + 1) & (j[None, :] > first_on[:, None])
+    end = last_on[np.arange(n), np.argmax(gap, axis=1)] + 1
+    return np.where(has & (first_on <= start), end, 0).astype(np.int64)
 
 
 def _edge_run(line: np.ndarray, skip: int = 4, lead: np.ndarray | None = None) -> int:

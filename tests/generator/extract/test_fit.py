@@ -375,3 +375,29 @@ def test_the_plate_is_converted_to_grey_once_while_the_same_array_comes():
     other = plate[::-1].copy()  # another plate: converted afresh
     assert np.allclose(fitter._background_gray(other), cv2.cvtColor(other, cv2.COLOR_BGR2GRAY))
     assert fitter._background_gray(None) is None
+
+
+def test_edge_runs_of_many_lines_equal_the_run_of_each_line():
+    """The vectorised band depth used by the shadow cut gives, line by line, what the one-line rule gives."""
+    from truebox.generator.extract.fit import _edge_run, _edge_runs, _extent
+
+    rng = np.random.default_rng(4)
+    for trial in range(400):
+        n, L = int(rng.integers(1, 10)), int(rng.integers(1, 30))
+        lines = rng.uniform(size=(n, L)) < rng.uniform(0.1, 0.95)
+        core = rng.uniform(size=(n, L)) < rng.uniform(0.2, 1.0)
+        lead = (rng.uniform(size=(n, L)) < 0.5) if trial % 2 else None
+        skip = int(rng.integers(0, 5))
+        first, last = _extent(core)
+        for reverse in (False, True):
+            got = _edge_runs(lines, first, last, skip, lead, reverse=reverse)
+            for i in range(n):
+                on = np.flatnonzero(core[i])
+                if on.size == 0:
+                    assert got[i] == 0
+                    continue
+                seg = lines[i, on[0] : on[-1] + 1]
+                lseg = None if lead is None else lead[i, on[0] : on[-1] + 1]
+                if reverse:
+                    seg, lseg = seg[::-1], None if lseg is None else lseg[::-1]
+                assert got[i] == _edge_run(seg, skip, lseg), (trial, i, reverse)
