@@ -7,7 +7,9 @@ frame and prints, side by side:
 - recall / precision over fully visible vehicle-frames, id switches, yaw flips;
 - RMSE of the centre C (m) and of yaw (deg), length / width error (m);
 - standing vehicles: std of position (m) and yaw (rad);
-- speed: extract throughput / decode-only throughput of the same file (same run);
+- speed: extract throughput / decode-only throughput of the same file (same run),
+  and where the time goes: the CPU cores each kept busy and CPU ms per frame (all
+  threads), and the fitter's own time per frame;
   fitter time per vehicle-frame vs the paper's search (rotated template NCC,
   ``cv2.matchTemplate(TM_CCOEFF_NORMED)``, 360 degrees in 1 degree steps inside the
   detection box, template cut at the true pose: the baseline's best case), on a
@@ -53,10 +55,12 @@ def render(scenario: str, cache: Path, size, seconds: float, fps: float, seed: i
     return render_capture(scenario, out, **kw)
 
 
-def decode_fps(video: Path) -> float:
-    t0 = time.perf_counter()
+def decode_fps(video: Path) -> tuple[float, float]:
+    """Decode-only frames per second of ``video``, and the CPU cores the decoder kept busy meanwhile."""
+    t0, c0 = time.perf_counter(), time.process_time()
     n = sum(1 for _ in FrameSource(video))
-    return n / (time.perf_counter() - t0)
+    wall = time.perf_counter() - t0
+    return n / wall, (time.process_time() - c0) / wall
 
 
 def _wrap(a):
@@ -264,12 +268,13 @@ def main() -> int:
     for sc, seed in [(sc, seed) for seed in args.seed for sc in args.scenarios]:
         spec_path = render(sc, args.cache, args.size, args.seconds, args.fps, seed)
         spec = load_spec(spec_path)
-        dec = decode_fps(spec.drone.video)
+        dec, dec_cores = decode_fps(spec.drone.video)
         _TimedFitter.seconds, _TimedFitter.boxes = 0.0, 0
         out = spec_path.parent / "extract"
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         tracks = run_extract(spec, out, progress=False)
         secs = time.perf_counter() - t0
+        cpu = time.process_time() - c0
         n_frames = json.loads((out / "extract.json").read_text())["counts"]["frames"]
         est = pq.read_table(tracks).to_pandas()
         tru = pq.read_table(spec.truth).to_pandas()
@@ -277,6 +282,11 @@ def main() -> int:
         res["extract_fps"] = n_frames / secs
         res["decode_fps"] = dec
         res["extract_over_decode"] = res["extract_fps"] / dec
+        res["decode_cores"] = dec_cores
+        res["extract_cores"] = cpu / secs
+        res["decode_cpu_ms_per_frame"] = 1e3 * dec_cores / dec
+        res["extract_cpu_ms_per_frame"] = 1e3 * cpu / max(n_frames, 1)
+        res["fitter_ms_per_frame"] = 1e3 * _TimedFitter.seconds / max(n_frames, 1)
         res["fitter_s_per_box"] = _TimedFitter.seconds / max(_TimedFitter.boxes, 1)
         res["baseline"] = baseline(spec, tru, args.baseline_samples, rng)
         if res["baseline"]:
@@ -312,6 +322,12 @@ def print_result(sc: str, spec_path: Path, r: dict) -> None:
     row("extract fps", r["extract_fps"])
     row("decode-only fps", r["decode_fps"])
     row("extract / decode", r["extract_over_decode"], target=">=0.8")
+    # where the time goes: CPU cores in use and CPU per frame (all threads), decode-only and the whole extract
+    row("decode-only cores busy", r["decode_cores"])
+    row("extract cores busy", r["extract_cores"])
+    row("decode-only CPU ms / frame", r["decode_cpu_ms_per_frame"])
+    row("extract CPU ms / frame", r["extract_cpu_ms_per_frame"])
+    row("fitter ms / frame (wall)", r["fitter_ms_per_frame"])
     row("fitter ms / vehicle-frame", 1e3 * r["fitter_s_per_box"], 1e3 * b["seconds_per_vehicle_frame"] if b else "")
     if "fitter_speedup_vs_paper" in r:
         row("fitter speed-up vs paper", r["fitter_speedup_vs_paper"], target=">=50")
