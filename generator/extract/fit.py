@@ -23,6 +23,7 @@ screen), and maps to the plate at ``C + R(a) @ [x, y]``: a rotation, never a mir
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -88,16 +89,18 @@ class _Canvas:
         """Make the pixels a ``(2, 3)`` inverse-map window ``A`` of ``size`` ``(w, h)`` samples (bilinear, one pixel round)."""
         if self.source is None:
             return
-        w, h = size
-        u = A[0, 0] * np.array([0, w - 1, 0, w - 1]) + A[0, 1] * np.array([0, 0, h - 1, h - 1]) + A[0, 2]
-        v = A[1, 0] * np.array([0, w - 1, 0, w - 1]) + A[1, 1] * np.array([0, 0, h - 1, h - 1]) + A[1, 2]
+        # plain floats: this runs on every step of every alignment
+        w1, h1 = float(size[0] - 1), float(size[1] - 1)
+        (a00, a01, a02), (a10, a11, a12) = A.tolist()
+        u = (a02, a00 * w1 + a02, a01 * h1 + a02, a00 * w1 + a01 * h1 + a02)
+        v = (a12, a10 * w1 + a12, a11 * h1 + a12, a10 * w1 + a11 * h1 + a12)
         H, W = self.gray.shape
         t = self.tile
         # a sample outside the image repeats its edge: the edge tiles cover it
-        tx0 = int(np.clip(np.floor(u.min()) - 1, 0, W - 1)) // t
-        tx1 = int(np.clip(np.ceil(u.max()) + 1, 0, W - 1)) // t + 1
-        ty0 = int(np.clip(np.floor(v.min()) - 1, 0, H - 1)) // t
-        ty1 = int(np.clip(np.ceil(v.max()) + 1, 0, H - 1)) // t + 1
+        tx0 = min(max(math.floor(min(u)) - 1, 0), W - 1) // t
+        tx1 = min(max(math.ceil(max(u)) + 1, 0), W - 1) // t + 1
+        ty0 = min(max(math.floor(min(v)) - 1, 0), H - 1) // t
+        ty1 = min(max(math.ceil(max(v)) + 1, 0), H - 1) // t + 1
         block = self.done[ty0:ty1, tx0:tx1]
         if block.all():
             return
@@ -289,10 +292,9 @@ class _Template:
 
     def affine(self, center: np.ndarray, angle: float) -> np.ndarray:
         """``(2, 3)`` template pixel (c, r) -> plate (u, v)."""
-        c, s = np.cos(angle), np.sin(angle)
-        R = np.array([[c, -s], [s, c]])
-        t = np.asarray(center, dtype=np.float64) - R @ [self.cx, self.cy]
-        return np.hstack([R, t[:, None]])
+        c, s = math.cos(angle), math.sin(angle)
+        u, v = float(center[0]), float(center[1])
+        return np.array([[c, -s, u - (c * self.cx - s * self.cy)], [s, c, v - (s * self.cx + c * self.cy)]])
 
 
 class OrientedBoxFitter:
