@@ -304,7 +304,10 @@ class OrientedBoxFitter:
         margin_px: template border around the body, plate pixels.
         sigmas: blur of the coarse-to-fine alignment levels, pixels.
         max_iterations: Gauss-Newton steps per level.
-        tolerance_px: a step moving the template's far end less than this ends a level.
+        tolerance_px: a step moving the template's far end less than this ends the
+            unblurred (last) level.
+        coarse_tolerance_px: the same for the blurred levels, which only bring the
+            unblurred one near its optimum.
         min_score: NCC below which an alignment is rejected.
         confident_score: NCC above which a frame may teach the template and the size.
         template_frames: aligned frames averaged into a template before it is frozen.
@@ -357,6 +360,7 @@ class OrientedBoxFitter:
         sigmas: tuple[float, ...] = (2.0, 0.0),
         max_iterations: int = 15,
         tolerance_px: float = 5e-3,
+        coarse_tolerance_px: float = 0.05,
         min_score: float = 0.5,
         confident_score: float = 0.8,
         template_frames: int = 8,
@@ -392,6 +396,7 @@ class OrientedBoxFitter:
         self.sigmas = tuple(float(s) for s in sigmas)
         self.max_iterations = int(max_iterations)
         self.tolerance_px = float(tolerance_px)
+        self.coarse_tolerance_px = float(coarse_tolerance_px)
         self.min_score = float(min_score)
         self.confident_score = float(confident_score)
         self.template_frames = int(template_frames)
@@ -700,7 +705,7 @@ class OrientedBoxFitter:
                 c = c - np.array([ca * dp[0] - sa * dp[1], sa * dp[0] + ca * dp[1]])
                 if not np.all(np.isfinite(c)):
                     return None
-                if abs(dp[0]) + abs(dp[1]) + abs(dp[2]) * radius < self.tolerance_px:
+                if abs(dp[0]) + abs(dp[1]) + abs(dp[2]) * radius < (self.coarse_tolerance_px if lev.sigma > 0 else self.tolerance_px):
                     break
         A = tpl.affine(c, a)
         self._canvas.need(A, (tpl.w, tpl.h))
