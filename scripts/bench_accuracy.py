@@ -235,15 +235,22 @@ def baseline(spec, tru, n_samples: int, rng: np.random.Generator) -> dict:
 
 
 class _TimedFitter(OrientedBoxFitter):
-    """The fitter, timing every call and counting the boxes it returns."""
+    """The fitter, timing every call (wall time, and the CPU time of its thread) and counting the boxes it returns.
+
+    The wall time includes waiting for a core while the decoding, registration and
+    detection threads run beside the fitter; the thread's CPU time is the fitter's
+    own work.
+    """
 
     seconds = 0.0
+    cpu_seconds = 0.0
     boxes = 0
 
     def fit(self, *args, **kwargs):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         out = super().fit(*args, **kwargs)
         _TimedFitter.seconds += time.perf_counter() - t0
+        _TimedFitter.cpu_seconds += time.thread_time() - c0
         _TimedFitter.boxes += len(out)
         return out
 
@@ -269,7 +276,7 @@ def main() -> int:
         spec_path = render(sc, args.cache, args.size, args.seconds, args.fps, seed)
         spec = load_spec(spec_path)
         dec, dec_cores = decode_fps(spec.drone.video)
-        _TimedFitter.seconds, _TimedFitter.boxes = 0.0, 0
+        _TimedFitter.seconds, _TimedFitter.cpu_seconds, _TimedFitter.boxes = 0.0, 0.0, 0
         out = spec_path.parent / "extract"
         t0, c0 = time.perf_counter(), time.process_time()
         tracks = run_extract(spec, out, progress=False)
@@ -288,6 +295,7 @@ def main() -> int:
         res["extract_cpu_ms_per_frame"] = 1e3 * cpu / max(n_frames, 1)
         res["fitter_ms_per_frame"] = 1e3 * _TimedFitter.seconds / max(n_frames, 1)
         res["fitter_s_per_box"] = _TimedFitter.seconds / max(_TimedFitter.boxes, 1)
+        res["fitter_cpu_s_per_box"] = _TimedFitter.cpu_seconds / max(_TimedFitter.boxes, 1)
         res["baseline"] = baseline(spec, tru, args.baseline_samples, rng)
         if res["baseline"]:
             res["fitter_speedup_vs_paper"] = res["baseline"]["seconds_per_vehicle_frame"] / max(res["fitter_s_per_box"], 1e-12)
@@ -329,6 +337,7 @@ def print_result(sc: str, spec_path: Path, r: dict) -> None:
     row("extract CPU ms / frame", r["extract_cpu_ms_per_frame"])
     row("fitter ms / frame (wall)", r["fitter_ms_per_frame"])
     row("fitter ms / vehicle-frame", 1e3 * r["fitter_s_per_box"], 1e3 * b["seconds_per_vehicle_frame"] if b else "")
+    row("fitter CPU ms / veh-frame", 1e3 * r["fitter_cpu_s_per_box"])
     if "fitter_speedup_vs_paper" in r:
         row("fitter speed-up vs paper", r["fitter_speedup_vs_paper"], target=">=50")
 

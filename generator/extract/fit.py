@@ -214,9 +214,7 @@ class BodyGeometry:
 class _Level:
     sigma: float
     tn: np.ndarray  # (n,) normalised template at the alignment's pixels (see _Template.srr)
-    sd: np.ndarray  # (n, 3) steepest-descent images there
-    xy: np.ndarray  # (n, 2) body coordinates of those pixels
-    sd_t: np.ndarray  # (3, n) the steepest-descent images, each one contiguous (for the normal equations)
+    sd_t: np.ndarray  # (3, n) steepest-descent images there, each one contiguous (for the normal equations)
 
 
 class _Template:
@@ -266,8 +264,8 @@ class _Template:
             tn_img = (t - mu) / sd
             gy, gx = np.gradient(tn_img.astype(np.float64))
             gxs, gys = gx[srr, scc], gy[srr, scc]
-            sdi = np.stack([gxs, gys, -xy[:, 1] * gxs + xy[:, 0] * gys], axis=1)
-            levels.append(_Level(s, tn_img[srr, scc], sdi, xy, np.ascontiguousarray(sdi.T)))
+            sdi = np.stack([gxs, gys, -xy[:, 1] * gxs + xy[:, 0] * gys])
+            levels.append(_Level(s, tn_img[srr, scc], sdi))
         self.levels = levels
         self.chip = chip
 
