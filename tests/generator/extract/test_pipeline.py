@@ -267,14 +267,19 @@ def car_class(table):
     return table[T.CLASS][0].as_py()
 
 
-def test_two_cars_side_by_side_that_touch_keep_their_ids():
-    """A faster car pulls alongside a slower one, 1 px apart: one blob for most of the clip."""
+def touching_cars(seconds: float):
+    """A faster car pulls alongside a slower one, 1 px apart: ``render_scene``'s frames, truth and canopy."""
     rng = np.random.default_rng(5)
     L, Wd = 4.5, 1.8
     gap_px = Wd * PX_PER_M + 1.0
     a = Actor(vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 215), L, Wd, straight(230, 200, 0.0, 60.0))
     b = Actor(vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 60), L, Wd, straight(90, 200 + gap_px, 0.0, 125.0))
-    frames, truth, canopy = render_scene([a, b], 3.0, seed=6)
+    return render_scene([a, b], seconds, seed=6)
+
+
+def test_two_cars_side_by_side_that_touch_keep_their_ids():
+    """A faster car pulls alongside a slower one, 1 px apart: one blob for most of the clip."""
+    frames, truth, canopy = touching_cars(3.0)
     merged = sum(len(f.blobs) == 1 for f in frames)
     assert merged > 0.5 * len(frames)  # the scene does make them one blob
     plate, table = extract(frames)
@@ -555,12 +560,7 @@ class _CroppedView:
 
 def test_a_lazy_plate_image_gives_the_same_tracks_reading_only_around_the_vehicles():
     """Fitting from a plate image resampled only where the fitter reads equals fitting from the whole image."""
-    rng = np.random.default_rng(5)
-    L, Wd = 4.5, 1.8
-    gap_px = Wd * PX_PER_M + 1.0
-    a = Actor(vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 215), L, Wd, straight(230, 200, 0.0, 60.0))
-    b = Actor(vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 60), L, Wd, straight(90, 200 + gap_px, 0.0, 125.0))
-    frames, _, _ = render_scene([a, b], 1.5, seed=6)
+    frames, _, _ = touching_cars(1.5)
     background = _bgr(textured(np.random.default_rng(6), PLATE[1], PLATE[0]))  # colour: the shadow test reads colour too
     whole = [FrameInput(f.frame, f.time_s, _bgr(f.image), f.blobs, background=background) for f in frames]
     asked: list = []
