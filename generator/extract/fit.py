@@ -756,7 +756,7 @@ class OrientedBoxFitter:
     def _like_background(self, gray, bg, tpl: _Template, c, a) -> bool:
         """Whether the image under the aligned template looks like the background plate there."""
         A = tpl.affine(c, a)
-        rr, cc = np.nonzero(tpl.mask)
+        rr, cc = tpl.rr, tpl.cc
         self._canvas.need(A, (tpl.w, tpl.h))
         img = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         back = cv2.warpAffine(bg, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
@@ -1031,12 +1031,12 @@ def _trim_cast_shadow(
         target = cov if axis == 0 else cov.T  # a view: writes go to cov
         extent = np.flatnonzero(c.any(axis=0))
         cap = 0.3 * (extent[-1] - extent[0] + 1) if extent.size else 0.0
+        first, last = _extent(c)
         for side in (0, 1):
             depth = int(round(min(excess[2 * axis + side], cap)))
             if depth < 1 or not sides[2 * axis + side]:
                 continue
             trimmed[2 * axis + side] = True
-            first, last = _extent(c)
             cut = np.minimum(_edge_runs(sh, first, last, skip, ld, reverse=bool(side)), depth)
             col = np.arange(c.shape[1])[None, :]
             # each line's band is cleared from the map's edge inwards (nothing on a line without a cut)
@@ -1056,7 +1056,12 @@ def _extent(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _edge_runs(
     lines: np.ndarray, first: np.ndarray, last: np.ndarray, skip: int, lead: np.ndarray | None = None, reverse: bool = False
 ) -> np.ndarray:
-    """:func:`_edge_run` of every row's part ``first[i]..last[i]`` of ``lines`` (read backwards with ``reverse``), at once.
+    """Depth of the run of True from the start of each row's part ``first[i]..last[i]`` of ``lines``, all rows at once.
+
+    The run may begin up to ``skip`` samples in (a blurred or grown mask edge), or
+    that far behind a leading run of ``lead`` (plain ground the mask grew over), and
+    bridge gaps of up to ``skip`` samples (pixels the per-frame test missed). With
+    ``reverse`` each part is read from its end.
 
     Args:
         lines: ``(n, L)`` bool; lead: ``(n, L)`` bool or None, cut the same way.
@@ -1080,22 +1085,6 @@ def _edge_runs(
     gap = (j[None, :] - last_on >= skip + 1) & (j[None, :] > first_on[:, None])
     end = last_on[np.arange(n), np.argmax(gap, axis=1)] + 1
     return np.where(has & (first_on <= start), end, 0).astype(np.int64)
-
-
-def _edge_run(line: np.ndarray, skip: int = 4, lead: np.ndarray | None = None) -> int:
-    """Depth of the run of True from the start of ``line``.
-
-    The run may begin up to ``skip`` samples in (a blurred or grown mask edge), or
-    that far behind a leading run of ``lead`` (plain ground the mask grew over), and
-    bridge gaps of up to ``skip`` samples (pixels the per-frame test missed).
-    """
-    on = np.flatnonzero(line)
-    start = skip if lead is None else skip + _edge_run(lead, skip)
-    if on.size == 0 or on[0] > start:
-        return 0
-    jumps = np.flatnonzero(np.diff(on) > skip + 1)
-    last = on[jumps[0]] if jumps.size else on[-1]
-    return int(last) + 1
 
 
 def _attached_to_outside(shadow: np.ndarray, outside: np.ndarray) -> np.ndarray:

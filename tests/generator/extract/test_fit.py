@@ -377,9 +377,20 @@ def test_the_plate_is_converted_to_grey_once_while_the_same_array_comes():
     assert fitter._background_gray(None) is None
 
 
+def _edge_run(line: np.ndarray, skip: int, lead: np.ndarray | None = None) -> int:
+    """The band-depth rule for one line, written out plainly (the fitter's line-by-line form before it was vectorised)."""
+    on = np.flatnonzero(line)
+    start = skip if lead is None else skip + _edge_run(lead, skip)
+    if on.size == 0 or on[0] > start:
+        return 0
+    jumps = np.flatnonzero(np.diff(on) > skip + 1)
+    last = on[jumps[0]] if jumps.size else on[-1]
+    return int(last) + 1
+
+
 def test_edge_runs_of_many_lines_equal_the_run_of_each_line():
     """The vectorised band depth used by the shadow cut gives, line by line, what the one-line rule gives."""
-    from truebox.generator.extract.fit import _edge_run, _edge_runs, _extent
+    from truebox.generator.extract.fit import _edge_runs, _extent
 
     rng = np.random.default_rng(4)
     for trial in range(400):
