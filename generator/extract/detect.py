@@ -1133,13 +1133,37 @@ class MotionDetector:
             # At the edge of the view a cast shadow arrives before its vehicle. A pixel
             # dimmed evenly (grey ratio at shadow strength, as smooth as its
             # neighbours') is taken for shadow there; a vehicle's visible part shows
-            # structure (glass, edges, paint) and is reported once it does.
+            # structure (glass, edges, paint) and is reported once it does. A blob
+            # with structure inside its outline is a body whatever its grey (a car
+            # painted a little darker than the road, standing beside its shadow).
             rough = np.abs(lm - cv2.blur(lm, (5, 5)))
-            follows |= (lm >= np.log(0.3)) & (lm <= np.log(0.92)) & (chroma <= self.ground_chroma) & (rough <= 0.05)
+            if not self._structured(fy, by, inside, ring):
+                follows |= (lm >= np.log(0.3)) & (lm <= np.log(0.92)) & (chroma <= self.ground_chroma) & (rough <= 0.05)
         body = (inside & ~follows & ~lit).astype(np.uint8)
         body = cv2.morphologyEx(body, cv2.MORPH_OPEN, self._core if opening is None else opening)
         self._last_follow = (float(np.count_nonzero(inside & follows)) / max(1, np.count_nonzero(inside)), float(np.count_nonzero(inside & lit)) / max(1, np.count_nonzero(inside)), float(np.count_nonzero(body)) / max(1.0, min_area_px))
         return float(np.count_nonzero(body)) >= 0.5 * min_area_px
+
+    @staticmethod
+    def _structured(fy: np.ndarray, by: np.ndarray, inside: np.ndarray, ring: np.ndarray, depth: int = 4, share: float = 0.02) -> bool:
+        """True when a blob's interior shows fine structure the ground there lacks (window edges, panel lines).
+
+        A cast shadow only dims the ground: away from its outline its fine texture
+        (luma minus a 1 px blur) is the ground's scaled down. A body seen from above
+        has edges of its own inside its outline. The interior is the blob (``inside``)
+        eroded by ``depth`` px (the outline's own step is left out); a pixel there is
+        structured when its fine texture exceeds the background's (``by``) by more
+        than 3 times the noise of that difference on the ring around the blob, and
+        the blob is structured when at least ``share`` of its interior is.
+        """
+        core = cv2.erode(inside.astype(np.uint8), np.ones((2 * depth + 1,) * 2, np.uint8)).astype(bool)
+        if core.sum() < 10 or ring.sum() < 30:
+            return False
+        hf = fy - cv2.GaussianBlur(fy, (0, 0), 1.0)
+        hb = by - cv2.GaussianBlur(by, (0, 0), 1.0)
+        noise = 1.4826 * float(np.median(np.abs(hf[ring] - hb[ring])))
+        strong = np.abs(hf) > np.abs(hb) + 3.0 * max(noise, 1.0)
+        return float(strong[core].mean()) >= share
 
     def _is_ghost(self, frame: np.ndarray, background: np.ndarray, lab: np.ndarray, i: int, box: tuple[int, int, int, int]) -> bool:
         """True when the blob's outline is an edge of the background rather than of the frame.

@@ -408,3 +408,39 @@ def test_rectangle_from_the_outline_is_the_rectangle_of_all_pixels():
         crop = lab == 1 + np.argmax(np.bincount(lab.ravel())[1:])
         ys, xs = np.nonzero(crop)
         assert _rect_size(crop) == cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))[1], t
+
+
+def test_grey_car_beside_its_shadow_is_found():
+    # Plain asphalt; a car painted a little darker than the road (its body dims the
+    # ground evenly, as a shadow would) with its cast shadow against one side.
+    rng = np.random.default_rng(14)
+    plate = np.clip(100 + rng.normal(0, 2, (H, W, 3)), 0, 255).astype(np.uint8)
+    frame = _shadow(plate, (400, 240 + 9 + 6), 4.5, 1.2, 0, gain=0.5)
+    cv2.rectangle(frame, (378, 231), (422, 249), (88, 88, 90), -1)  # body, 4.5 m x 1.9 m
+    cv2.rectangle(frame, (390, 234), (412, 246), (45, 42, 40), 2)  # the window ring round the roof
+    cv2.line(frame, (384, 231), (384, 249), (70, 70, 72), 1)  # the boot lid's edge
+    blobs = _detector(plate).detect(_noisy(frame, rng), 0, 0.0)
+    assert len(blobs) == 1
+    assert abs(blobs.centroid_px[0][0] - 400) < 4 and 235 <= blobs.centroid_px[0][1] <= 252
+
+
+def test_structure_inside_a_blob_tells_a_body_from_dimmed_ground():
+    # Textured ground; a blob 40 x 18 px. Dimmed ground (a shadow) keeps the ground's
+    # fine texture, scaled down; a body has edges of its own inside its outline.
+    rng = np.random.default_rng(15)
+    ground = np.clip(100 + 6 * rng.normal(0, 1, (60, 80)), 0, 255).astype(np.float32)
+    inside = np.zeros(ground.shape, bool)
+    inside[21:39, 20:60] = True
+    ring = ~cv2.dilate(inside.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    noisy = lambda img: img + rng.normal(0, 2, img.shape).astype(np.float32)  # noqa: E731
+    shadow = ground.copy()
+    shadow[inside] *= 0.6
+    body = ground.copy()
+    body[inside] = 88.0
+    cv2.rectangle(body, (30, 24), (50, 35), 40.0, 2)  # the window ring
+    assert not MotionDetector._structured(noisy(shadow), ground, inside, ring)
+    assert MotionDetector._structured(noisy(body), ground, inside, ring)
+    # the body's outline alone is no structure: a flat blob dims evenly up to its edge
+    flat = ground.copy()
+    flat[inside] = 88.0
+    assert not MotionDetector._structured(noisy(flat), ground, inside, ring)
