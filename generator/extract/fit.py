@@ -324,6 +324,8 @@ class OrientedBoxFitter:
             ``size_frames``, then every ``size_every``-th.
         shadow_band: a pixel whose mean brightness ratio is within this of the capture's
             shadow ratio (and a shadow candidate on most frames) is shadow, not body.
+            Lighter pixels, up to ``1 - shadow_band``, are penumbra only within
+            ``penumbra_px`` of the map's outside (the shadow's soft rim on the ground).
         min_shadow_pixels, shadow_peak_share: the shadow ratio is estimated once this many
             candidates were seen and this share of them lie within 0.05 of the peak.
         min_length_px, min_width_px: a blob smaller than this never becomes a template
@@ -375,6 +377,7 @@ class OrientedBoxFitter:
         size_frames: int = 30,
         size_every: int = 5,
         shadow_band: float = 0.1,
+        penumbra_px: float = 3.0,
         min_shadow_pixels: int = 2000,
         shadow_peak_share: float = 0.25,
         min_length_px: float = 0.0,
@@ -411,6 +414,7 @@ class OrientedBoxFitter:
         self.size_frames = int(size_frames)
         self.size_every = max(1, int(size_every))
         self.shadow_band = float(shadow_band)
+        self.penumbra_px = float(penumbra_px)
         self.min_shadow_pixels = int(min_shadow_pixels)
         self.shadow_peak_share = float(shadow_peak_share)
         self.min_length_px = float(min_length_px)
@@ -911,6 +915,12 @@ class OrientedBoxFitter:
         if self.edge_slack_px > 4.0:  # the mask reaches past the shadow's soft outer edge: the outside starts there
             g = 2 * int(round(self.edge_slack_px - 4.0)) + 1
             outside = cv2.dilate(outside.astype(np.uint8), np.ones((g, g), np.uint8)).astype(bool)
+        # lighter than the umbra is penumbra, a thin rim where the shadow meets the lit ground;
+        # deeper inside, a part that light is a body darker than the ground (paint, a bonnet)
+        light = shadow & (mean_ratio > k + self.shadow_band)
+        r = 2 * int(round(self.penumbra_px)) + 1
+        rim_band = cv2.dilate(outside.astype(np.uint8), np.ones((r, r), np.uint8)).astype(bool)
+        shadow &= ~light | rim_band
         return coverage, _attached_to_outside(shadow, outside | self._rim(tpl, coverage))
 
     def _rim(self, tpl: _Template, coverage: np.ndarray) -> np.ndarray:
@@ -1372,9 +1382,10 @@ def _symmetry_axis(
     h, w = image.shape
     half = 0.5 * np.hypot(h, w)
     xs = np.arange(-half, half + 1.0)
-    ys = np.arange(-(h // 2) - 3.0, h // 2 + 4.0)  # integer rows: a mirror about y = o is a row flip and shift
+    # half-pixel rows: a mirror about y = o (a multiple of 0.25) is a row flip and shift
+    ys = np.arange(-(h // 2) - 3.0, h // 2 + 3.75, 0.5)
     X, Y = np.meshgrid(xs, ys)
-    shifts = np.arange(-shift_px, shift_px + 1e-9, 0.5)
+    shifts = np.arange(-shift_px, shift_px + 1e-9, 0.25)
     rows = np.arange(ys.size)
 
     def score(t: float) -> float:
@@ -1385,11 +1396,11 @@ def _symmetry_axis(
         ma = cv2.remap(mask.astype(np.float32), mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0.5
         best = -1.0
         for o in shifts:
-            # row i (y = ys[0] + i) mirrors to y' = 2 o - y, row 2 (o - ys[0]) - i; o is a multiple of 0.5
-            j = int(round(2.0 * (o - ys[0]))) - rows
+            # row i (y = ys[0] + i / 2) mirrors to y' = 2 o - y, row 4 (o - ys[0]) - i
+            j = int(round(4.0 * (o - ys[0]))) - rows
             ok = (j >= 0) & (j < ys.size)
             sel = ma[ok] & ma[j[ok]]
-            if sel.sum() >= 50:
+            if sel.sum() >= 100:  # half-pixel rows: 50 pixels
                 best = max(best, _ncc(a[ok][sel], a[j[ok]][sel]))
         return best
 

@@ -412,3 +412,45 @@ def test_edge_runs_of_many_lines_equal_the_run_of_each_line():
                 if reverse:
                     seg, lseg = seg[::-1], None if lseg is None else lseg[::-1]
                 assert got[i] == _edge_run(seg, skip, lseg), (trial, i, reverse)
+
+
+@pytest.mark.parametrize("tilt_deg", [-0.6, 0.4])
+def test_symmetry_axis_off_the_given_centre_by_a_quarter_pixel(tilt_deg):
+    from truebox.generator.extract.fit import _symmetry_axis
+
+    # the mirror line between two half-pixel shifts: a coarse slide leans the axis to fit it at one end
+    h, w = 60, 120
+    centre = np.array([59.5, 29.75])
+    a = np.deg2rad(tilt_deg)
+    img = np.full((h, w), 100.0, np.float32)
+    for L, W, val, dx in ((80, 30, 170, 0), (12, 22, 60, 14), (8, 20, 70, -22), (30, 4, 220, -2)):
+        m = rect_mask(h, w, centre + dx * np.array([np.cos(a), np.sin(a)]), a, L, W)
+        img = img * (1 - m) + val * m
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    mask = rect_mask(h, w, centre, a, 80, 30) > 0.5
+    found = _symmetry_axis(img, mask, (59.5, 29.5), 0.0)
+    assert found is not None
+    assert np.rad2deg(found[0]) == pytest.approx(tilt_deg, abs=0.1)
+
+
+def test_a_light_body_part_beside_the_shadow_band_is_not_shadow_but_its_penumbra_rim_is():
+    from types import SimpleNamespace
+
+    from truebox.generator.extract.fit import _SHADOW_BINS
+
+    h, w, n = 44, 100, 20
+    fitter = OrientedBoxFitter()
+    fitter._shadow_hist[np.searchsorted(_SHADOW_BINS, 0.5)] = 10 * fitter.min_shadow_pixels  # the capture's shadow: ratio 0.5
+    cover = np.zeros((h, w))
+    cover[6:38, 10:90] = 1.0  # body rows 6-27, shadow band rows 28-37 below it
+    ratio = np.ones((h, w))
+    ratio[28:36, 10:90] = 0.5  # umbra
+    ratio[36:38, 10:90] = 0.8  # penumbra: the band's soft rim on the lit ground
+    ratio[6:28, 10:24] = 0.75  # the body's dark bonnet, touching the band
+    cand = (ratio < 0.95) & (cover > 0)
+    tpl = SimpleNamespace(fg_sum=cover * n, fg_count=n, cand_sum=cand * float(n), ratio_sum=np.where(cand, ratio, 0.0) * n,
+                          travel=0.0, follow=np.zeros((5, h, w)))  # fmt: skip
+    _, shadow = fitter._shadow_maps(tpl)
+    assert shadow[28:38, 30:80].all()  # umbra and penumbra
+    # the bonnet stays body, but for the penumbra's width at the map's edge
+    assert not shadow[6 + 3 : 28, 10 + 3 : 24].any()
