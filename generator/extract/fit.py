@@ -1374,7 +1374,7 @@ def _symmetry_axis(
 
     The chip is resampled in the axis frame for each trial turn (every fourth step
     first, then every step around the best of those); the mirror line may also
-    slide across by up to ``shift_px``. The best turn is refined by a parabola
+    slide across by up to ``shift_px``, in quarter-pixel steps. The best turn is refined by a parabola
     through its neighbours. Returns ``(angle, ncc)``, or None when no trial
     correlates (NCC < 0.5) or the best turn lies at the end of the search (no clear
     optimum inside it).
