@@ -182,20 +182,23 @@ def test_ground_gain_makes_a_shadow_under_a_cloud_look_like_one_in_the_sun():
     assert not cand[12:28, 17:30].any() and cand[13:27, 37:42].all()
 
 
+def _mirror_symmetric_top_view(centre: np.ndarray, tilt_deg: float, h: int = 60, w: int = 120) -> tuple[np.ndarray, np.ndarray]:
+    """A vehicle seen from above, asymmetric along and symmetric across its axis: ``(image, body mask)``."""
+    a = np.deg2rad(tilt_deg)
+    img = np.full((h, w), 100.0, np.float32)
+    # body, windscreen, rear window, a roof stripe
+    for L, W, val, dx in ((80, 30, 170, 0), (12, 22, 60, 14), (8, 20, 70, -22), (30, 4, 220, -2)):
+        m = rect_mask(h, w, centre + dx * np.array([np.cos(a), np.sin(a)]), a, L, W)
+        img = img * (1 - m) + val * m
+    return cv2.GaussianBlur(img, (0, 0), 0.8), rect_mask(h, w, centre, a, 80, 30) > 0.5
+
+
 @pytest.mark.parametrize("tilt_deg", [-2.5, 1.2])
 def test_symmetry_axis_finds_the_axis_of_a_mirror_symmetric_vehicle(tilt_deg):
     from truebox.generator.extract.fit import _symmetry_axis
 
-    h, w = 60, 120
     centre = np.array([59.5, 29.5])
-    a = np.deg2rad(tilt_deg)
-    img = np.full((h, w), 100.0, np.float32)
-    # an asymmetric-along, symmetric-across top view: body, windscreen, rear window, a roof stripe
-    for L, W, val, dx in ((80, 30, 170, 0), (12, 22, 60, 14), (8, 20, 70, -22), (30, 4, 220, -2)):
-        m = rect_mask(h, w, centre + dx * np.array([np.cos(a), np.sin(a)]), a, L, W)
-        img = img * (1 - m) + val * m
-    img = cv2.GaussianBlur(img, (0, 0), 0.8)
-    mask = rect_mask(h, w, centre, a, 80, 30) > 0.5
+    img, mask = _mirror_symmetric_top_view(centre, tilt_deg)
     found = _symmetry_axis(img, mask, tuple(centre), 0.0)
     assert found is not None and found[1] > 0.9
     assert np.rad2deg(found[0]) == pytest.approx(tilt_deg, abs=0.1)
@@ -419,15 +422,7 @@ def test_symmetry_axis_off_the_given_centre_by_a_quarter_pixel(tilt_deg):
     from truebox.generator.extract.fit import _symmetry_axis
 
     # the mirror line between two half-pixel shifts: a coarse slide leans the axis to fit it at one end
-    h, w = 60, 120
-    centre = np.array([59.5, 29.75])
-    a = np.deg2rad(tilt_deg)
-    img = np.full((h, w), 100.0, np.float32)
-    for L, W, val, dx in ((80, 30, 170, 0), (12, 22, 60, 14), (8, 20, 70, -22), (30, 4, 220, -2)):
-        m = rect_mask(h, w, centre + dx * np.array([np.cos(a), np.sin(a)]), a, L, W)
-        img = img * (1 - m) + val * m
-    img = cv2.GaussianBlur(img, (0, 0), 0.8)
-    mask = rect_mask(h, w, centre, a, 80, 30) > 0.5
+    img, mask = _mirror_symmetric_top_view(np.array([59.5, 29.75]), tilt_deg)
     found = _symmetry_axis(img, mask, (59.5, 29.5), 0.0)
     assert found is not None
     assert np.rad2deg(found[0]) == pytest.approx(tilt_deg, abs=0.1)
