@@ -1368,13 +1368,14 @@ def _resampled(mask: np.ndarray | None, mapx: np.ndarray, mapy: np.ndarray) -> n
 
 def _symmetry_axis(
     image: np.ndarray, mask: np.ndarray, centre: tuple[float, float], angle: float,
-    search_deg: float = 4.0, step_deg: float = 0.25, shift_px: float = 3.0,
+    search_deg: float = 4.0, step_deg: float = 0.25, shift_px: float = 3.0, shift_share: float = 0.08,
 ) -> tuple[float, float] | None:
     """Axis angle (radians, within ``search_deg`` of ``angle``, through ``centre``) about which ``image`` mirrors best inside ``mask``.
 
     The chip is resampled in the axis frame for each trial turn (every fourth step
     first, then every step around the best of those); the mirror line may also
-    slide across by up to ``shift_px``, in quarter-pixel steps. The best turn is refined by a parabola
+    slide across by up to ``shift_px``, or ``shift_share`` of the mask's rows where
+    that is more, in quarter-pixel steps. The best turn is refined by a parabola
     through its neighbours. Returns ``(angle, ncc)``, or None when no trial
     correlates (NCC < 0.5) or the best turn lies at the end of the search (no clear
     optimum inside it).
@@ -1385,7 +1386,11 @@ def _symmetry_axis(
     # half-pixel rows: a mirror about y = o (a multiple of 0.25) is a row flip and shift
     ys = np.arange(-(h // 2) - 3.0, h // 2 + 3.75, 0.5)
     X, Y = np.meshgrid(xs, ys)
-    shifts = np.arange(-shift_px, shift_px + 1e-9, 0.25)
+    # the centre (of a map that may hold part of a shadow band) sits off the body's centre line by
+    # a share of the body's width: the line slides that far too (more than shift_px on big chips)
+    rows_on = np.flatnonzero(np.asarray(mask).any(axis=1))
+    reach = max(shift_px, shift_share * (rows_on[-1] - rows_on[0] + 1)) if rows_on.size else shift_px
+    shifts = np.arange(-reach, reach + 1e-9, 0.25)
     rows = np.arange(ys.size)
 
     def score(t: float) -> float:

@@ -182,15 +182,19 @@ def test_ground_gain_makes_a_shadow_under_a_cloud_look_like_one_in_the_sun():
     assert not cand[12:28, 17:30].any() and cand[13:27, 37:42].all()
 
 
-def _mirror_symmetric_top_view(centre: np.ndarray, tilt_deg: float, h: int = 60, w: int = 120) -> tuple[np.ndarray, np.ndarray]:
-    """A vehicle seen from above, asymmetric along and symmetric across its axis: ``(image, body mask)``."""
+def _mirror_symmetric_top_view(centre: np.ndarray, tilt_deg: float, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """A vehicle seen from above, asymmetric along and symmetric across its axis: ``(image, body mask)``.
+
+    An 80 x 30 px body in a 120 x 60 px chip, every size times ``scale``.
+    """
+    h, w = int(60 * scale), int(120 * scale)
     a = np.deg2rad(tilt_deg)
     img = np.full((h, w), 100.0, np.float32)
     # body, windscreen, rear window, a roof stripe
     for L, W, val, dx in ((80, 30, 170, 0), (12, 22, 60, 14), (8, 20, 70, -22), (30, 4, 220, -2)):
-        m = rect_mask(h, w, centre + dx * np.array([np.cos(a), np.sin(a)]), a, L, W)
+        m = rect_mask(h, w, centre + scale * dx * np.array([np.cos(a), np.sin(a)]), a, scale * L, scale * W)
         img = img * (1 - m) + val * m
-    return cv2.GaussianBlur(img, (0, 0), 0.8), rect_mask(h, w, centre, a, 80, 30) > 0.5
+    return cv2.GaussianBlur(img, (0, 0), 0.8 * scale), rect_mask(h, w, centre, a, 80 * scale, 30 * scale) > 0.5
 
 
 @pytest.mark.parametrize("tilt_deg", [-2.5, 1.2])
@@ -449,3 +453,15 @@ def test_a_light_body_part_beside_the_shadow_band_is_not_shadow_but_its_penumbra
     assert shadow[28:38, 30:80].all()  # umbra and penumbra
     # the bonnet stays body, but for the penumbra's width at the map's edge
     assert not shadow[6 + 3 : 28, 10 + 3 : 24].any()
+
+
+@pytest.mark.parametrize("tilt_deg", [-1.5, 0.8])
+def test_symmetry_axis_reaches_a_centre_line_a_shadow_band_moved_the_centre_off(tilt_deg):
+    from truebox.generator.extract.fit import _symmetry_axis
+
+    # a big chip (a 4K vehicle): its map's centre, pulled by a shadow band, lies 4.5 px off the centre line
+    centre = np.array([119.5, 59.5])
+    img, mask = _mirror_symmetric_top_view(centre, tilt_deg, scale=2.0)
+    found = _symmetry_axis(img, mask, (119.5, 64.0), 0.0)
+    assert found is not None and found[1] > 0.9
+    assert np.rad2deg(found[0]) == pytest.approx(tilt_deg, abs=0.15)
