@@ -234,6 +234,7 @@ class _Template:
         self.ratio_sum = np.zeros(chip.shape, np.float64)
         # per-pixel sums of the frame (i) and the background (b) under the template, for their correlation in time
         self.follow = np.zeros((5,) + chip.shape, np.float64)  # sum i, sum b, sum i*i, sum b*b, sum i*b
+        self.colour_sum: np.ndarray | None = None  # (6, h, w): sums of the frame's and the background's channels
         self.fg_count = 0
         self.seen = 0
         self.flipped = False
@@ -282,6 +283,8 @@ class _Template:
         self.cand_sum = self.cand_sum[::-1, ::-1].copy()
         self.ratio_sum = self.ratio_sum[::-1, ::-1].copy()
         self.follow = self.follow[:, ::-1, ::-1].copy()
+        if self.colour_sum is not None:
+            self.colour_sum = self.colour_sum[:, ::-1, ::-1].copy()
         self.flipped = not self.flipped
         if self.angle is not None:
             self.angle += np.pi
@@ -852,6 +855,11 @@ class OrientedBoxFitter:
             im = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
             bk = cv2.warpAffine(bg, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
             tpl.follow += np.stack([im, bk, im * im, bk * bk, im * bk])
+            if self._colour is not None:
+                ci = cv2.warpAffine(self._colour[0], A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+                cb = cv2.warpAffine(self._colour[1], A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+                both = np.concatenate([ci, cb], axis=2).transpose(2, 0, 1).astype(np.float64)
+                tpl.colour_sum = both if tpl.colour_sum is None else tpl.colour_sum + both
         if cand is not None:
             tpl.cand_sum += cand
             tpl.ratio_sum += np.where(cand, ratio, 0.0)
@@ -892,7 +900,7 @@ class OrientedBoxFitter:
         if angle_rad is None:
             # a vehicle that stood: no motion told its masks from the ground, the mean image still does
             shadowy = tpl.cand_sum >= 0.3 * tpl.fg_count
-            coverage = np.where(_deviant(tpl.follow, tpl.fg_count, coverage) & ~shadowy, np.maximum(coverage, 1.0), coverage)
+            coverage = np.where(_deviant(tpl.follow, tpl.fg_count, coverage, colour=tpl.colour_sum) & ~shadowy, np.maximum(coverage, 1.0), coverage)
         # the masks reach past the body over plain ground (grown by morphology): a shadow band may start behind that rim
         rim = self._rim(tpl, coverage) if shadow is not None else None
         body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow, shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim)
@@ -933,7 +941,7 @@ class OrientedBoxFitter:
         depth = self.edge_slack_px + 4.0
         if tpl.travel < depth:
             return np.zeros(coverage.shape, bool)
-        return _ground_rim(tpl.follow, tpl.fg_count, coverage, depth)
+        return _ground_rim(tpl.follow, tpl.fg_count, coverage, depth, colour=tpl.colour_sum)
 
     def shadow_direction(self, min_tracks: int = 2, min_agreement: float = 0.6) -> np.ndarray | None:
         """Unit plate vector from a vehicle towards its cast shadow, voted over every track (None: no consensus).
@@ -1148,12 +1156,16 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
     return (var_b >= min_std**2) & (scaled | (corr >= 0.5 * (1.0 + min_corr) + 0.1))
 
 
-def _departure(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float, floor: float) -> tuple[np.ndarray, float] | None:
+def _departure(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float, floor: float, colour: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
     """Per-pixel departure of the mean image from the ground-gained mean background, and the ground's own level.
 
     ``dev = |mean image - gain * mean background| / (gain * mean background)``;
     the level is ``factor`` times its median over the pixels well outside the map
-    (at least ``floor``). None when too few pixels lie outside.
+    (at least ``floor``). None when too few pixels lie outside. With ``colour``
+    (``(6, h, w)`` sums over the same frames of the frame's three channels, then the
+    background's), ``dev`` is the largest of the grey and the per-channel departures
+    (each channel with its own gain): a paint as bright as the ground but of another
+    hue departs from it.
     """
     if n < 1:
         return None
@@ -1163,17 +1175,24 @@ def _departure(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float, fl
         return None
     gain = _ground_gain(si, sb, coverage)
     dev = np.abs(si - gain * sb) / np.maximum(gain * sb, 4.0)
+    if colour is not None:
+        # paint the grey of the ground may still differ in hue: the largest channel's departure
+        for c in range(3):
+            ci, cb = colour[c] / n, colour[3 + c] / n
+            g = _ground_gain(ci, cb, coverage)
+            dev = np.maximum(dev, np.abs(ci - g * cb) / np.maximum(g * cb, 4.0))
     return dev, max(floor, factor * float(np.median(dev[far])))
 
 
-def _ground_rim(sums: np.ndarray, n: int, coverage: np.ndarray, depth_px: float, factor: float = 4.0, floor: float = 0.08) -> np.ndarray:
+def _ground_rim(sums: np.ndarray, n: int, coverage: np.ndarray, depth_px: float, factor: float = 4.0, floor: float = 0.08, colour: np.ndarray | None = None) -> np.ndarray:
     """Pixels of the map within ``depth_px`` of its edge whose mean image is the ground's, reachable from outside through such pixels.
 
     Over many frames the mean image of plain ground (sliding under a moving
     vehicle or not) is the gained background; a body's paint, or its shadow,
-    departs from it. ``(h, w)`` bool.
+    departs from it, in grey or, with ``colour`` (see :func:`_departure`), in any
+    channel. ``(h, w)`` bool.
     """
-    got = _departure(sums, n, coverage, factor, floor)
+    got = _departure(sums, n, coverage, factor, floor, colour)
     core = (coverage >= 0.5).astype(np.uint8)
     if got is None or core.sum() < 3:
         return np.zeros(coverage.shape, bool)
@@ -1182,7 +1201,7 @@ def _ground_rim(sums: np.ndarray, n: int, coverage: np.ndarray, depth_px: float,
     return _attached_to_outside((dev <= level) & near & core.astype(bool), coverage < 0.5)
 
 
-def _deviant(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float = 4.0, floor: float = 0.08) -> np.ndarray:
+def _deviant(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float = 4.0, floor: float = 0.08, colour: np.ndarray | None = None) -> np.ndarray:
     """Pixels of a template where the mean image departs from the mean background, inside the coverage map's hull.
 
     The mean over ``n`` frames is far less noisy than any one frame's difference: a
@@ -1198,8 +1217,9 @@ def _deviant(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float = 4.0
         sums: ``(5, h, w)`` per-pixel sums of image, background, their squares and product.
         n: frames summed.
         coverage: ``(h, w)`` soft foreground map.
+        colour: ``(6, h, w)`` channel sums of image and background (see :func:`_departure`), or None.
     """
-    got = _departure(sums, n, coverage, factor, floor)
+    got = _departure(sums, n, coverage, factor, floor, colour)
     if got is None:
         return np.zeros(coverage.shape, bool)
     dev, level = got

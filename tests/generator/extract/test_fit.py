@@ -336,6 +336,32 @@ def test_ground_rim_marks_grown_ground_but_not_a_shadow_or_the_body():
     assert not rim[:, 10:71].any()
 
 
+def test_ground_rim_keeps_paint_as_bright_as_the_ground_but_of_another_hue():
+    from truebox.generator.extract.fit import _deviant, _ground_rim, to_gray
+
+    rng = np.random.default_rng(7)
+    h, w, n = 40, 100, 30
+    sums, colour = np.zeros((5, h, w)), np.zeros((6, h, w))
+    paint = np.array([60.0, 128.0, 74.0])  # BGR green, its grey level that of the grey ground
+    for _ in range(n):
+        back = np.repeat(rng.uniform(95, 105, (h, w))[..., None], 3, axis=2)
+        img = back + rng.normal(0, 1.5, (h, w, 3))
+        img[8:32, 10:60] = paint + rng.normal(0, 1.5, (24, 50, 3))  # the body
+        gi, gb = (to_gray(x.astype(np.float32)).astype(np.float64) for x in (img, back))
+        sums += np.stack([gi, gb, gi * gi, gb * gb, gi * gb])
+        colour += np.concatenate([img, back], axis=2).transpose(2, 0, 1)
+    cov = np.zeros((h, w))
+    cov[8:32, 10:66] = 1.0  # masks grown over 6 px of ground past the body's end
+    grey = _ground_rim(sums, n, cov, depth_px=10.0)
+    assert grey[12:28, 12:20].mean() > 0.9  # in grey alone the body's end passes for ground
+    rim = _ground_rim(sums, n, cov, depth_px=10.0, colour=colour)
+    assert rim[10:30, 61:65].mean() > 0.95  # the grown ground still is rim
+    assert not rim[:, 10:60].any()
+    # a standing vehicle's body the masks missed stands out in colour too
+    assert _deviant(sums, n, cov, colour=colour)[12:28, 15:55].mean() > 0.95
+    assert _deviant(sums, n, cov)[12:28, 15:55].mean() < 0.2
+
+
 def test_body_takes_in_a_part_the_masks_covered_less_often_when_coverage_links_it():
     h, w = 40, 120
     cov = np.zeros((h, w))
