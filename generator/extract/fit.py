@@ -786,9 +786,11 @@ class OrientedBoxFitter:
     def _foreground_in(self, blobs: Blobs, bi: int, A: np.ndarray, shape, gray, bg):
         """Blob ``bi``'s mask in template pixels (float in [0, 1]), with its shadow candidates.
 
-        Returns ``(fg, candidate, ratio)``: ``candidate`` marks pixels that look like a
-        cast shadow (see :func:`_shadow_pixels`; None without a background) and
-        ``ratio`` is their brightness relative to the background.
+        Returns ``(fg, candidate, ratio, chips)``: ``candidate`` marks pixels that look
+        like a cast shadow (see :func:`_shadow_pixels`; None without a background),
+        ``ratio`` is their brightness relative to the background, and ``chips`` the
+        frame's and the background's colour chips ``(h, w, 3)`` the test read (None
+        without a colour frame and background).
         """
         h, w = shape
         u0, v0 = blobs.boxes_xyxy[bi, :2]
@@ -798,13 +800,13 @@ class OrientedBoxFitter:
         fg = cv2.warpAffine(blobs.masks[bi].astype(np.float32), Am, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # fmt: skip
         if bg is None:
-            return fg, None, None
+            return fg, None, None, None
         src_img, src_bg = self._colour if self._colour is not None else (gray, bg)
         self._canvas.need(A, (w, h))
         img = cv2.warpAffine(src_img, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         back = cv2.warpAffine(src_bg, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         cand, ratio = _shadow_pixels(img, back, self.shadow_ratio, _ground_gain(img, back, fg))
-        return fg, cand & (fg >= 0.5), ratio
+        return fg, cand & (fg >= 0.5), ratio, (img, back) if self._colour is not None else None
 
     def shadow_ratio_estimate(self) -> float | None:
         """The capture's shadow brightness ratio: the sharp peak of the shadow candidates' ratios (None: no clear peak).
@@ -843,7 +845,7 @@ class OrientedBoxFitter:
         tpl.seen += 1
         if tpl.fg_count >= self.size_frames and tpl.seen % self.size_every:
             return  # enough frames for the size: sample the rest sparsely
-        fg, cand, ratio = self._foreground_in(blobs, bi, A, (tpl.h, tpl.w), gray, bg)
+        fg, cand, ratio, chips = self._foreground_in(blobs, bi, A, (tpl.h, tpl.w), gray, bg)
         tpl.fg_sum += fg
         tpl.fg_count += 1
         tpl.heading_sum += np.exp(1j * a)
@@ -855,11 +857,12 @@ class OrientedBoxFitter:
             im = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
             bk = cv2.warpAffine(bg, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
             tpl.follow += np.stack([im, bk, im * im, bk * bk, im * bk])
-            if self._colour is not None:
-                ci = cv2.warpAffine(self._colour[0], A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
-                cb = cv2.warpAffine(self._colour[1], A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
-                both = np.concatenate([ci, cb], axis=2).transpose(2, 0, 1).astype(np.float64)
-                tpl.colour_sum = both if tpl.colour_sum is None else tpl.colour_sum + both
+            if chips is not None:  # the colour chips the shadow test warped
+                if tpl.colour_sum is None:
+                    tpl.colour_sum = np.zeros((6, tpl.h, tpl.w), np.float64)
+                for c in range(3):
+                    tpl.colour_sum[c] += chips[0][..., c]
+                    tpl.colour_sum[3 + c] += chips[1][..., c]
         if cand is not None:
             tpl.cand_sum += cand
             tpl.ratio_sum += np.where(cand, ratio, 0.0)
