@@ -1413,7 +1413,7 @@ def _symmetry_axis(
     # a share of the body's width: the line slides that far too (more than shift_px on big chips)
     rows_on = np.flatnonzero(np.asarray(mask).any(axis=1))
     reach = max(shift_px, shift_share * (rows_on[-1] - rows_on[0] + 1)) if rows_on.size else shift_px
-    shifts = np.arange(-reach, reach + 1e-9, 0.25)
+    shifts = np.arange(-np.floor(reach), np.floor(reach) + 1e-9, 1.0)
     rows = np.arange(ys.size)
 
     def score(t: float) -> float:
@@ -1422,15 +1422,19 @@ def _symmetry_axis(
         my = (centre[1] + sa * X + ca * Y).astype(np.float32)
         a = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         ma = cv2.remap(mask.astype(np.float32), mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0.5
-        best = -1.0
-        for o in shifts:
+
+        def mirrored(o: float) -> float:
             # row i (y = ys[0] + i / 2) mirrors to y' = 2 o - y, row 4 (o - ys[0]) - i
             j = int(round(4.0 * (o - ys[0]))) - rows
             ok = (j >= 0) & (j < ys.size)
             sel = ma[ok] & ma[j[ok]]
-            if sel.sum() >= 100:  # half-pixel rows: 50 pixels
-                best = max(best, _ncc(a[ok][sel], a[j[ok]][sel]))
-        return best
+            return _ncc(a[ok][sel], a[j[ok]][sel]) if sel.sum() >= 100 else -1.0  # half-pixel rows: 50 pixels
+
+        # whole-pixel slides first, then quarter pixels around the best of them
+        coarse = {float(o): mirrored(o) for o in shifts}
+        o0 = max(coarse, key=coarse.get)
+        fine = [o for o in np.arange(o0 - 0.75, o0 + 0.76, 0.25) if abs(o) <= reach + 1e-9 and float(o) not in coarse]
+        return max([coarse[o0]] + [mirrored(o) for o in fine])
 
     # coarse turns first (4 steps apart), then every step around the best of them
     step = np.deg2rad(step_deg)
