@@ -1373,7 +1373,7 @@ def body_from_coverage(
     if image is not None:
         # a vehicle seen from above is mirror-symmetric about its axis, its shadow is not:
         # the symmetry line is the centre line, and only the nearer side's edge is the body's
-        axis = _mirror_axis(img, aligned >= 0.9, ys, xsel, ym, search_px)
+        axis = _mirror_axis(img, aligned >= 0.9, ys, xsel, ym, search_px, 0.75 * edge_slack_px)
         if axis is not None:
             half = min(axis - y0, y1 - axis)
             if half > 0.25 * (y1 - y0):
@@ -1483,13 +1483,33 @@ def _peak_offset(a: float, b: float, c: float) -> float:
     return 0.5 * (a - c) / den if den < 0 else 0.0
 
 
-def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.ndarray, start: float, search: float) -> float | None:
-    """Across-axis position (in ``ys`` units) about which the image rows of the body's core mirror best."""
+def _mirror_axis(
+    img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.ndarray, start: float, search: float, margin_px: float = 3.0, min_contrast: float = 0.1
+) -> float | None:
+    """Across-axis position (in ``ys`` units) about which the image rows of the body's core mirror best.
+
+    Only rows at least ``margin_px`` inside the core, whose mirror rows are too,
+    are compared: the core's edge rows hold the body's outline against what lies
+    beside it (its cast shadow on one side, lit ground on the other, a mask grown
+    further over one than the other), and those differ from side to side; the
+    roof and windows inside mirror whatever the ground. Where they do not mirror
+    clearly (best NCC under 0.5, at the end of the search, or less than
+    ``min_contrast`` above the worst: a flat roof), or the core is too thin to
+    leave the margin, the whole core is compared, its outline anchoring the line.
+    """
     step = ys[1] - ys[0]
     cols = np.flatnonzero(xsel)
     if cols.size < 4:
         return None
     rows_core = core[:, cols].mean(axis=1) >= 0.5
+    r = int(round(margin_px / step))
+    if r > 0:
+        # the body's rows from its first to its last (a row band the masks missed is body too), less the margin
+        on = np.flatnonzero(rows_core)
+        if on.size < 8 or on[-1] - on[0] + 1 - 2 * r < 8:
+            return _mirror_axis(img, core, ys, xsel, start, search, 0.0)
+        rows_core = np.zeros_like(rows_core)
+        rows_core[on[0] + r : on[-1] - r + 1] = True
     if rows_core.sum() < 8:
         return None
     patch = img[:, cols]
@@ -1498,6 +1518,8 @@ def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.nda
         # row index i mirrors to 2 * y - ys[i]
         src = (2.0 * y - ys - ys[0]) / step
         ok = rows_core & (src >= 0) & (src <= ys.size - 1)
+        if r > 0:
+            ok[ok] &= rows_core[np.clip(np.round(src[ok]).astype(int), 0, ys.size - 1)]
         if ok.sum() < 8:
             scores.append(-1.0)
             continue
@@ -1507,6 +1529,9 @@ def _mirror_axis(img: np.ndarray, core: np.ndarray, ys: np.ndarray, xsel: np.nda
         scores.append(_ncc(patch[ok], mirrored))
     scores = np.array(scores)
     k = int(np.argmax(scores))
+    if r > 0 and (scores[k] < 0.5 or k in (0, scores.size - 1) or scores[k] - scores.min() < min_contrast):
+        # nothing inside across the body mirrors clearly (a flat roof): its outline must do
+        return _mirror_axis(img, core, ys, xsel, start, search, 0.0)
     if scores[k] < 0.5 or k in (0, scores.size - 1):
         return None
     return float(cands[k] + _peak_offset(scores[k - 1], scores[k], scores[k + 1]) * step)

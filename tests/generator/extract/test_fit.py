@@ -491,3 +491,38 @@ def test_symmetry_axis_reaches_a_centre_line_a_shadow_band_moved_the_centre_off(
     found = _symmetry_axis(img, mask, (119.5, 64.0), 0.0)
     assert found is not None and found[1] > 0.9
     assert np.rad2deg(found[0]) == pytest.approx(tilt_deg, abs=0.15)
+
+
+def test_mirror_axis_of_a_body_between_its_cast_shadow_and_lit_ground():
+    from truebox.generator.extract.fit import _mirror_axis
+
+    # across-axis profile of a standing car on the body-aligned grid (quarter-pixel rows): its shadow
+    # band (darker than the paint) on one side, lit ground (brighter) on the other, the mask grown
+    # 3 px over the ground but cut 2 px into the shadow band: the core's middle lies 0.5 px off
+    ys = np.arange(-24.0, 24.25, 0.25)
+    y = ys[:, None] * np.ones((1, 40))
+    img = np.full(y.shape, 61.0)
+    img[(y >= -16) & (y < -11)] = 29.0  # cast shadow
+    body = np.abs(y) <= 11
+    img[body] = 38.0
+    img[np.abs(y) < 6.5] = 46.0  # the roof between the side windows
+    img[np.abs(y) < 1.5] = 52.0  # a roof stripe
+    img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 3.2)  # 0.8 px
+    core = (y >= -13) & (y <= 14)
+    xsel = np.ones(40, bool)
+    axis = _mirror_axis(img, core, ys, xsel, 0.5, 4.0)
+    assert axis is not None and axis == pytest.approx(0.0, abs=0.15)
+
+
+def test_mirror_axis_of_a_flat_roof_comes_from_the_outline():
+    from truebox.generator.extract.fit import _mirror_axis
+
+    # a box truck's roof: nothing across it to mirror but noise, the outline against the ground must do
+    rng = np.random.default_rng(3)
+    ys = np.arange(-24.0, 24.25, 0.25)
+    y = ys[:, None] * np.ones((1, 40))
+    img = np.where(np.abs(y) <= 11, 170.0, 100.0)
+    img = cv2.GaussianBlur(img.astype(np.float32), (0, 0), 3.2) + rng.normal(0, 0.5, y.shape).astype(np.float32)
+    core = np.abs(y) <= 12
+    axis = _mirror_axis(img, core, ys, np.ones(40, bool), 1.5, 4.0)
+    assert axis is not None and axis == pytest.approx(0.0, abs=0.15)
