@@ -1263,7 +1263,9 @@ def body_from_coverage(
             high column, low row, high row).
         edge_slack_px: how far inside the map's edge a shadow band may begin or pause.
         rim: ``(h, w)`` bool, plain ground at the map's edge (the masks grew over it):
-            a shadow band may also begin that far behind it.
+            a shadow band may also begin that far behind it, and at an end no shadow
+            was cut from, a run of it no deeper than ``edge_slack_px`` leaves the
+            lines that give the length (:func:`_trim_ground_ends`).
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1349,6 +1351,8 @@ def body_from_coverage(
             aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
             if shadow is not None:
                 aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
+    if rim is not None:
+        aligned = _trim_ground_ends(aligned, _resampled(rim, mapx, mapy), edge_slack_px / step, trimmed)
     inward = trimmed
     rows_on = aligned.max(axis=1) >= 0.5
     cols_on = aligned.max(axis=0) >= 0.5
@@ -1380,6 +1384,48 @@ def body_from_coverage(
                 ym, y0, y1 = axis, axis - half, axis + half
     centre = np.array([mc + ca * xm - sa * ym, mr + sa * xm + ca * ym])
     return BodyGeometry(centre, float(angle), float(x1 - x0), float(y1 - y0), 0)
+
+
+def _trim_ground_ends(
+    aligned: np.ndarray, rim: np.ndarray, slack: float, trimmed: tuple[bool, bool, bool, bool], gap: int = 2, min_share: float = 0.5
+) -> np.ndarray:
+    """Clear the plain ground a moving body's masks grew over at its two ends.
+
+    On an end no shadow was cut from (``trimmed``, see :func:`_trim_cast_shadow`),
+    the run of ``rim`` pixels (plain ground, see :func:`_ground_rim`) from each
+    line's end inwards is the masks' growth when it is no deeper than the ``slack``
+    a mask may grow (in samples) on the median line; at least ``min_share`` of the
+    lines must start with one. Each line of the central half across loses its run
+    (no deeper than that median plus ``gap`` samples): those lines give the length
+    and nothing else, so the width and the centre line are measured as before. A
+    deeper run is a body part as grey as the road (a truck's cab), kept.
+
+    Args:
+        aligned: ``(h, w)`` coverage on the body-aligned grid (columns along the body).
+        rim: ``(h, w)`` bool on the same grid.
+    """
+    core = aligned >= 0.5
+    lines = np.flatnonzero(core.any(axis=1))
+    if lines.size < 4:
+        return aligned
+    central = np.zeros(aligned.shape[0], bool)
+    central[_central(lines)] = True
+    first, last = _extent(core)
+    col = np.arange(aligned.shape[1])[None, :]
+    out = aligned
+    for side in (0, 1):
+        if trimmed[side]:
+            continue
+        run = _edge_runs(rim, first, last, gap, None, reverse=bool(side))
+        if (run > 0).sum() < min_share * lines.size:
+            continue
+        depth = float(np.median(run[run > 0]))
+        if depth > slack:
+            continue
+        cut = np.minimum(run, depth + gap)
+        clear = (col < (first + cut)[:, None]) if side == 0 else (col > (last - cut)[:, None])
+        out = np.where(clear & ((cut > 0) & central)[:, None], 0.0, out)
+    return out
 
 
 def _resampled(mask: np.ndarray | None, mapx: np.ndarray, mapy: np.ndarray) -> np.ndarray | None:

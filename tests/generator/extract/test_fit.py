@@ -526,3 +526,22 @@ def test_mirror_axis_of_a_flat_roof_comes_from_the_outline():
     core = np.abs(y) <= 12
     axis = _mirror_axis(img, core, ys, np.ones(40, bool), 1.5, 4.0)
     assert axis is not None and axis == pytest.approx(0.0, abs=0.15)
+
+
+def test_ground_the_masks_grew_over_at_an_end_is_cleared_but_a_deeper_grey_part_is_kept():
+    from truebox.generator.extract.fit import _trim_ground_ends
+
+    cov = np.zeros((40, 100))
+    cov[10:30, 10:90] = 1.0  # body columns 10-84, and 5 columns of plain ground the masks grew over
+    rim = np.zeros((40, 100), bool)
+    rim[10:30, 85:90] = True
+    out = _trim_ground_ends(cov, rim, slack=8.0, trimmed=(False, False, False, False))
+    assert np.flatnonzero(out[20] >= 0.5)[-1] == 84  # the end of a central line moves in
+    assert np.array_equal(out[10], cov[10]) and np.array_equal(out[29], cov[29])  # the side lines stay
+    assert np.array_equal(out[:, :85], cov[:, :85])  # the other end and the body stay
+    # deeper than a mask grows: a body part as grey as the road (a cab), kept
+    deep = rim.copy()
+    deep[10:30, 70:90] = True
+    assert np.array_equal(_trim_ground_ends(cov, deep, slack=8.0, trimmed=(False,) * 4), cov)
+    # an end a shadow was cut from is left to that cut
+    assert np.array_equal(_trim_ground_ends(cov, rim, slack=8.0, trimmed=(False, True, False, False)), cov)
