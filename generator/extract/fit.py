@@ -23,6 +23,7 @@ screen), and maps to the plate at ``C + R(a) @ [x, y]``: a rotation, never a mir
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -239,6 +240,9 @@ class _Template:
         self.seen = 0
         self.flipped = False
         self.angle: float | None = None  # plate angle of the template's x axis at its last confident frame
+        self.chip_heading = 0j  # sum of exp(i * plate angle) over the frames averaged into the chip
+        # (fg_count, body, own shadow direction, {shaded sides: view}) of :meth:`OrientedBoxFitter._body_view`
+        self.body_view: tuple | None = None
         self.turned = 0.0  # how far (radians) the template turned over its confident frames
         self.heading_sum = 0j  # sum of exp(i * plate angle) over the frames in the coverage map
         self.start: np.ndarray | None = None  # plate centre at the first frame of the coverage map
@@ -289,6 +293,8 @@ class _Template:
         if self.angle is not None:
             self.angle += np.pi
         self.heading_sum = -self.heading_sum
+        self.chip_heading = -self.chip_heading
+        self.body_view = None
         self._build()
 
     def affine(self, center: np.ndarray, angle: float) -> np.ndarray:
@@ -340,8 +346,6 @@ class OrientedBoxFitter:
             (at least ``min_ground_corr``, and as a scaled copy of it) with the background plate
             under it, where that background varied by at least ``min_ground_std`` grey levels,
             is ground or shadow, not body (see :func:`_follows_ground`).
-        min_turn_speed_pxps: below this speed the direction of motion is too noisy to turn a
-            vehicle's heading by (see :meth:`_heading_from_motion`).
         px_per_m, edge_slack_m: the plate's ground resolution (None: unknown) and how far
             inside a blob mask's edge, in metres, a cast shadow's band may begin (at least 4 px).
         max_shadow_turn_deg: a vehicle that turned further over its confident frames has no
@@ -354,6 +358,9 @@ class OrientedBoxFitter:
             aligned on every ``k``-th row and column of it (the largest ``k`` that
             leaves this many or more; 0: every pixel). The score and the inliers are
             still measured on every pixel.
+        turned_view_deg: a vehicle turned further than this from the heading its
+            template's chip was cut at is aligned without the body sides its cast
+            shadow may lie on (see :meth:`_body_view`).
     """
 
     def __init__(
@@ -393,8 +400,8 @@ class OrientedBoxFitter:
         max_shadow_turn_deg: float = 60.0,
         px_per_m: float | None = None,
         edge_slack_m: float = 0.4,
-        min_turn_speed_pxps: float = 20.0,
         align_pixels: int = 6000,
+        turned_view_deg: float = 3.0,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -428,8 +435,8 @@ class OrientedBoxFitter:
         self.min_ground_corr = float(min_ground_corr)
         self.mask_refine_at = tuple(int(n) for n in mask_refine_at)
         self.max_shadow_turn_deg = float(max_shadow_turn_deg)
-        self.min_turn_speed_pxps = float(min_turn_speed_pxps)
         self.align_pixels = int(align_pixels)
+        self.turned_view_deg = float(turned_view_deg)
         # how far inside a mask's edge a shadow band may start (the detector grows its masks in metres)
         self.edge_slack_px = max(4.0, edge_slack_m * px_per_m) if px_per_m else 4.0
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
@@ -441,7 +448,6 @@ class OrientedBoxFitter:
         self._retired: dict[int, _Template] = {}
         self._learned = 0
         self._previews: dict[int, tuple[int, BodyGeometry]] = {}
-        self._free_heading: dict[int, tuple[float, float]] = {}
         self._sun: tuple[int, np.ndarray | None] = (-1, None)
         self._bg_gray: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -526,7 +532,8 @@ class OrientedBoxFitter:
                     continue
                 c0 = coarse.center_px[bi]
                 f0 = f
-            res = self._align(gray, tpl, c0, float(_angle_of(f0)), valid_mask)
+            atpl = self._body_view(tpl, float(_angle_of(f0)))
+            res = self._align(gray, atpl, c0, float(_angle_of(f0)), valid_mask)
             if res is None or res[2] < self.min_score or res[3] < self.min_inliers:
                 # lost for now (hidden, or gone): its blobs' pieces must not start new tracks
                 lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
@@ -536,16 +543,15 @@ class OrientedBoxFitter:
                 continue  # the vehicle has gone and the alignment sits on the plate
             if inliers < self.occluded_inliers and not self._agrees(c, a, c0, float(_angle_of(f0)), tpl):
                 # a partly hidden vehicle, or one on striped ground, may slide or turn along what pulls it:
-                # align again at the heading the motion gives, and trust it only where the motion allows
-                a_fb = self._heading_from_motion(tid, priors, k, float(_angle_of(f0)))
-                res = self._align(gray, tpl, c0, a_fb, valid_mask, fix_angle=True)
-                if res is None or res[2] < self.min_score or res[3] < self.min_inliers or not self._agrees(res[0], res[1], c0, a_fb, tpl):
+                # align again at the predicted heading (the track's last turn rate), and trust it only where
+                # the motion allows
+                a0 = float(_angle_of(f0))
+                res = self._align(gray, atpl, c0, a0, valid_mask, fix_angle=True)
+                if res is None or res[2] < self.min_score or res[3] < self.min_inliers or not self._agrees(res[0], res[1], c0, a0, tpl):
                     lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
                     continue
                 c, a, score, inliers, truncated = res
                 inliers = min(inliers, self.occluded_inliers - 1e-6)  # flagged occluded, teaches nothing
-            else:
-                self._remember_heading(tid, priors, k, a)
             if any(_same_place(c, tpl.coarse.width_px, r) for r in out):
                 continue  # an older track already holds this vehicle: the newer one is a duplicate
             bi = label(c)
@@ -615,6 +621,7 @@ class OrientedBoxFitter:
             op = cv2.dilate if self.mask_grow_px > 0 else cv2.erode
             fg = op(fg.astype(np.uint8), np.ones((2 * g + 1, 2 * g + 1), np.uint8)).astype(bool)
         tpl = _Template(chip, fg, body, self.sigmas, self.align_pixels)
+        tpl.chip_heading = np.exp(1j * a)
         self._templates[int(tid)] = tpl
         self._last_area.pop(int(tid), None)
         return tpl
@@ -734,25 +741,62 @@ class OrientedBoxFitter:
         truncated = bool(ok.mean() < 0.999)
         return c, a, max(0.0, min(1.0, ncc)), inliers, truncated
 
-    def _remember_heading(self, tid: int, priors, k: int, a: float) -> None:
-        """Keep a freely aligned angle with the direction of motion at that time (for :meth:`_heading_from_motion`)."""
-        v = np.asarray(priors.velocity_pxps[k], dtype=np.float64) if hasattr(priors, "velocity_pxps") else None
-        if v is not None and np.hypot(*v) >= self.min_turn_speed_pxps:
-            self._free_heading[int(tid)] = (float(a), float(np.arctan2(v[1], v[0])))
+    def _body_view(self, tpl: _Template, angle: float) -> _Template:
+        """The template to align at plate angle ``angle``: itself, or without its cast shadow once the vehicle turned.
 
-    def _heading_from_motion(self, tid: int, priors, k: int, a_pred: float) -> float:
-        """The template angle the motion implies: the last free angle turned as the direction of motion turned since.
-
-        A vehicle that turns while the ground pulls its alignment aside keeps turning
-        with its path (no slip), which the translation-only alignments still follow;
-        without a moving history the predicted angle is kept.
+        The chip holds the cast shadow where it lay at the chip's heading. As the
+        vehicle turns, the shadow (one sun) swings round the body, and its old
+        place in the chip pulls the alignment round too (a turning car over-rotates).
+        Past ``turned_view_deg`` from that heading, and once the body is known, the
+        alignment leaves out the template pixels beyond, or within 2 px of, each body
+        side a shadow may lie on, at the chip's heading or at this one: their
+        gradients read a shadow the image no longer has there, or miss one it has
+        now. The lit sides keep their outline. The sun is the capture's (see
+        :meth:`shadow_direction`), else this track's own shadow's; with neither,
+        no shadow is known to move and the whole template is aligned.
+        Only the unblurred level is aligned: a blurred level spreads the old shadow
+        over the body.
         """
-        last = self._free_heading.get(int(tid))
-        v = np.asarray(priors.velocity_pxps[k], dtype=np.float64) if hasattr(priors, "velocity_pxps") else None
-        if last is None or v is None or np.hypot(*v) < self.min_turn_speed_pxps:
-            return a_pred
-        a0, v0 = last
-        return a0 + float(np.angle(np.exp(1j * (np.arctan2(v[1], v[0]) - v0))))
+        if tpl.fg_count < self.mask_refine_at[0] or tpl.chip_heading == 0:
+            return tpl
+        h0 = float(np.angle(tpl.chip_heading))
+        if abs(float(np.angle(np.exp(1j * (angle - h0))))) <= np.deg2rad(self.turned_view_deg):
+            return tpl
+        views = tpl.body_view
+        if views is None or tpl.fg_count - views[0] >= self.mask_refine_at[0]:
+            views = tpl.body_view = (tpl.fg_count, self._estimate_body(tpl), self._shadow_vote(tpl), {})
+        body = views[1]
+        if body.frames == 0:
+            return tpl
+        sun = self.shadow_direction()
+        if sun is None:
+            sun = views[2]  # no consensus over the tracks (yet): this track's own shadow
+        if sun is None:
+            return tpl  # no shadow known to move: the whole template holds
+        shaded = [False] * 4  # (rear, front, left, right) in the body's frame
+        for h in (h0, angle):
+            ca, sa = np.cos(h + body.angle_rad), np.sin(h + body.angle_rad)
+            dx, dy = ca * sun[0] + sa * sun[1], -sa * sun[0] + ca * sun[1]
+            shaded = [s or f for s, f in zip(shaded, (dx < -0.15, dx > 0.15, dy < -0.15, dy > 0.15))]
+        key = tuple(shaded)
+        if key not in views[3]:
+            rr, cc = np.mgrid[0 : tpl.h, 0 : tpl.w]
+            px, py = cc - tpl.cx - body.offset_px[0], rr - tpl.cy - body.offset_px[1]
+            ca, sa = np.cos(body.angle_rad), np.sin(body.angle_rad)
+            along, across = ca * px + sa * py, -sa * px + ca * py
+            reach = 0.5 * body.length_px - 2.0, 0.5 * body.width_px - 2.0
+            keep = tpl.mask.copy()
+            for side, off in zip(shaded, (-along - reach[0], along - reach[0], -across - reach[1], across - reach[1])):
+                if side:
+                    keep &= off <= 0
+            view = tpl
+            if keep.sum() >= 20:
+                view = copy.copy(tpl)
+                view.mask = keep
+                view.sigmas = tuple(s for s in tpl.sigmas if s == 0) or (0.0,)
+                view._build()
+            views[3][key] = view
+        return views[3][key]
 
     def _agrees(self, c, a, c_pred, a_pred, tpl: _Template) -> bool:
         """Whether an alignment stays near the motion prediction (for a partly hidden vehicle)."""
@@ -838,6 +882,7 @@ class OrientedBoxFitter:
             chip = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                   borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
             tpl.add_appearance(chip)
+            tpl.chip_heading += np.exp(1j * a)
         if bi < 0 or _blob_shared(blobs, bi, priors, k):
             return
         if bool(blobs.touches_edge[bi]):
@@ -882,6 +927,7 @@ class OrientedBoxFitter:
         if mask.sum() >= keep_at_least * tpl.mask.sum() and mask.sum() >= 20:
             tpl.mask = mask
             tpl._build()
+            tpl.body_view = None
 
     def _estimate_body(self, tpl: _Template, angle_rad: float | None = None) -> BodyGeometry:
         if tpl.fg_count < 1:
@@ -946,6 +992,27 @@ class OrientedBoxFitter:
             return np.zeros(coverage.shape, bool)
         return _ground_rim(tpl.follow, tpl.fg_count, coverage, depth, colour=tpl.colour_sum)
 
+    def _shadow_vote(self, tpl: _Template) -> np.ndarray | None:
+        """Unit plate vector from one track's body towards its cast shadow: its shadow's excess beyond its outline.
+
+        In the template's mean heading over the frames of its map (see
+        :func:`_shadow_excess`). None: no shadow ratio known yet, or no shadow beyond the outline.
+        """
+        if tpl.heading_sum == 0:
+            return None
+        coverage, shadow = self._shadow_maps(tpl)
+        if shadow is None:
+            return None
+        ex = _shadow_excess(coverage >= 0.5, shadow, int(round(self.edge_slack_px)))
+        if ex is None:
+            return None
+        vx, vy = ex[1] - ex[0], ex[3] - ex[2]
+        if np.hypot(vx, vy) < 1.0:
+            return None
+        ca, sa = np.cos(np.angle(tpl.heading_sum)), np.sin(np.angle(tpl.heading_sum))
+        v = np.array([ca * vx - sa * vy, sa * vx + ca * vy])
+        return v / np.linalg.norm(v)
+
     def shadow_direction(self, min_tracks: int = 2, min_agreement: float = 0.6) -> np.ndarray | None:
         """Unit plate vector from a vehicle towards its cast shadow, voted over every track (None: no consensus).
 
@@ -957,21 +1024,13 @@ class OrientedBoxFitter:
         if self._sun[0] == self._learned:
             return self._sun[1]
         votes = []
-        for tpl in list(self._templates.values()) + list(self._retired.values()):
-            if tpl.fg_count < 5 or tpl.heading_sum == 0 or tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
-                continue
-            coverage, shadow = self._shadow_maps(tpl)
-            if shadow is None:
-                break
-            ex = _shadow_excess(coverage >= 0.5, shadow, int(round(self.edge_slack_px)))
-            if ex is None:
-                continue
-            vx, vy = ex[1] - ex[0], ex[3] - ex[2]
-            if np.hypot(vx, vy) < 1.0:
-                continue
-            ca, sa = np.cos(np.angle(tpl.heading_sum)), np.sin(np.angle(tpl.heading_sum))
-            v = np.array([ca * vx - sa * vy, sa * vx + ca * vy])
-            votes.append(v / np.linalg.norm(v))
+        if self.shadow_ratio_estimate() is not None:
+            for tpl in list(self._templates.values()) + list(self._retired.values()):
+                if tpl.fg_count < 5 or tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
+                    continue
+                v = self._shadow_vote(tpl)
+                if v is not None:
+                    votes.append(v)
         sun = None
         if len(votes) >= min_tracks:
             mean = np.mean(votes, axis=0)

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from truebox.generator.extract.fit import OrientedBoxFitter, body_from_coverage, coarse_boxes, merge_fragments
+from truebox.generator.extract.fit import BodyGeometry, OrientedBoxFitter, _Template, body_from_coverage, coarse_boxes, merge_fragments, to_gray
 from truebox.generator.extract.track import Tracker
 from truebox.generator.extract.types import Blobs
 
@@ -255,19 +255,6 @@ def test_alignment_at_a_fixed_heading_moves_only_the_centre():
     assert np.linalg.norm(c - (c_true + [1.3, -0.6])) < 0.6  # the shift was found despite the wrong heading
     free = fitter._align(to_gray(img1), tpl, c_true, a_true + np.deg2rad(1.5), None)
     assert abs(np.rad2deg(free[1] - a_true)) < 0.1  # while the free alignment turns back to the true heading
-
-
-def test_heading_fall_back_turns_with_the_direction_of_motion():
-    from types import SimpleNamespace
-
-    fitter = OrientedBoxFitter(min_turn_speed_pxps=20.0)
-    moving = SimpleNamespace(velocity_pxps=np.array([[100.0, 0.0]]))
-    fitter._remember_heading(7, moving, 0, 0.3)  # template angle 0.3 rad while moving along +u
-    turned = SimpleNamespace(velocity_pxps=np.array([[100.0 * np.cos(0.2), 100.0 * np.sin(0.2)]]))
-    assert fitter._heading_from_motion(7, turned, 0, a_pred=0.3) == pytest.approx(0.5)  # turned 0.2 rad with its path
-    slow = SimpleNamespace(velocity_pxps=np.array([[5.0, 5.0]]))
-    assert fitter._heading_from_motion(7, slow, 0, a_pred=0.31) == 0.31  # too slow to tell: the prediction
-    assert fitter._heading_from_motion(8, turned, 0, a_pred=0.1) == 0.1  # no free heading known
 
 
 def test_deviant_fills_a_standing_body_the_masks_missed_but_not_the_ground():
@@ -545,3 +532,51 @@ def test_ground_the_masks_grew_over_at_an_end_is_cleared_but_a_deeper_grey_part_
     assert np.array_equal(_trim_ground_ends(cov, deep, slack=8.0, trimmed=(False,) * 4), cov)
     # an end a shadow was cut from is left to that cut
     assert np.array_equal(_trim_ground_ends(cov, rim, slack=8.0, trimmed=(False, True, False, False)), cov)
+
+
+def test_turned_vehicle_is_aligned_without_the_shadow_its_template_holds():
+    """A template cut with the cast shadow on its right: 30 degrees of turn later the shadow lies elsewhere round the body."""
+    rng = np.random.default_rng(6)
+    H, W = 160, 220
+    plate = textured(rng, H, W, amp=1.5, base=120.0)
+    body = textured(rng, H, W, amp=4.0, base=140.0)
+    body[H // 2 - 7 : H // 2 + 7, W // 2 + 4 : W // 2 + 14] -= 60.0  # a windscreen
+    L, Wd, sun = 60.0, 26.0, np.array([0.0, 8.0])  # plate px from the body to its cast shadow
+
+    def frame(c, a):
+        m = rect_mask(H, W, c, a, L, Wd)
+        s = rect_mask(H, W, c + sun, a, L, Wd)
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
+        tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        img = m * tex + (1 - m) * plate * (1 - 0.5 * s) + rng.normal(0, 1.0, (H, W))
+        return to_gray(np.clip(img, 0, 255).astype(np.uint8)), (m >= 0.5) | (s >= 0.5)
+
+    c0 = np.array([110.0, 80.0])
+    g0, blob0 = frame(c0, 0.0)
+    chip_w, chip_h = 81, 51
+    probe = _Template(np.zeros((chip_h, chip_w), np.float32), np.ones((chip_h, chip_w), bool), BodyGeometry(np.zeros(2), 0.0, L, Wd, 0), ())
+    A = probe.affine(c0, 0.0)
+    chip = cv2.warpAffine(g0, A, (chip_w, chip_h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    mask = cv2.warpAffine(blob0.astype(np.uint8), A, (chip_w, chip_h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) > 0
+    fitter = OrientedBoxFitter()
+    fitter.fit(g0, one_blob(blob0, 0))  # no prior: nothing aligned, the frame's canvas is set
+    tpl = _Template(chip, mask, BodyGeometry(np.zeros(2), 0.0, L + 8, Wd + 8, 0), fitter.sigmas)
+    tpl.chip_heading, tpl.fg_count = np.exp(0j), fitter.mask_refine_at[0]
+    known = BodyGeometry(np.zeros(2), 0.0, L, Wd, tpl.fg_count)  # the body, as its coverage gives it
+    fitter._estimate_body = lambda t, angle_rad=None: known
+    fitter.shadow_direction = lambda: sun / np.linalg.norm(sun)
+    assert fitter._body_view(tpl, np.deg2rad(2.0)) is tpl  # hardly turned: the whole template
+    for deg in (30.0, -30.0):
+        a = np.deg2rad(deg)
+        c = c0 + [3.0, -2.0]
+        g, _ = frame(c, a)
+        view = fitter._body_view(tpl, a)
+        assert view is not tpl and view.mask.sum() < tpl.mask.sum()
+        full = fitter._align(g, tpl, c, a, None)
+        got = fitter._align(g, view, c, a, None)
+        full_deg, got_deg = abs(np.rad2deg(full[1] - a)), abs(np.rad2deg(got[1] - a))
+        full_px, got_px = np.linalg.norm(full[0] - c), np.linalg.norm(got[0] - c)
+        assert got_deg < 0.12 and got_px < 0.15, (deg, got_deg, got_px)
+        # the old shadow in the whole template pulls it off by more than twice that
+        assert full_deg > 2 * got_deg and full_px > 2 * got_px, (deg, full_deg, full_px)
