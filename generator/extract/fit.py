@@ -978,6 +978,8 @@ class OrientedBoxFitter:
         r = 2 * int(round(self.penumbra_px)) + 1
         rim_band = cv2.dilate(outside.astype(np.uint8), np.ones((r, r), np.uint8)).astype(bool)
         shadow &= ~light | rim_band
+        # a dark body part (a windscreen) that stayed put while textured ground slid under it is no shadow
+        shadow &= ~_holds_still(tpl.follow, tpl.fg_count, 3.0 * self.min_ground_std)
         return coverage, _attached_to_outside(shadow, outside | self._rim(tpl, coverage))
 
     def _rim(self, tpl: _Template, coverage: np.ndarray) -> np.ndarray:
@@ -1216,6 +1218,34 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
     ratio = si / np.maximum(sb, 1.0)
     scaled = (corr >= min_corr) & (np.abs(slope - ratio) <= 0.35 * ratio)
     return (var_b >= min_std**2) & (scaled | (corr >= 0.5 * (1.0 + min_corr) + 0.1))
+
+
+def _holds_still(sums: np.ndarray, n: int, min_swing: float, margin: float = 1.5) -> np.ndarray:
+    """Template pixels that stayed far steadier than a cast shadow on the ground passing under them: body.
+
+    A cast shadow scales the ground (``image = r * background``, ``r`` the pixel's
+    mean ratio), so over the frames its brightness varies ``r`` times as much as the
+    background under it, plus what compression noise adds (the variance of a scaled
+    copy does not depend on how well the two are registered). A dark body part of
+    the same ratio (a windscreen, dark paint) keeps its own appearance: where the
+    ground under it varied (stripes, patches sliding by), it varies less than
+    ``r / margin`` times the background's std. Only where a shadow would have swung
+    by at least ``min_swing`` grey levels (std) can the two be told apart from
+    compression noise, which flattens faint texture in dark areas; elsewhere no pixel passes.
+
+    Args:
+        sums: ``(5, h, w)`` per-pixel sums over ``n`` frames (see :func:`_follows_ground`).
+    Returns:
+        ``(h, w)`` bool.
+    """
+    if n < 5:
+        return np.zeros(sums.shape[1:], bool)
+    si, sb, sii, sbb, _ = sums / n
+    var_i = np.maximum(sii - si * si, 0.0)
+    var_b = np.maximum(sbb - sb * sb, 0.0)
+    r = si / np.maximum(sb, 1.0)
+    swing = r * r * var_b
+    return (swing >= min_swing**2) & (var_i * margin**2 < swing)
 
 
 def _departure(sums: np.ndarray, n: int, coverage: np.ndarray, factor: float, floor: float, colour: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:

@@ -580,3 +580,60 @@ def test_turned_vehicle_is_aligned_without_the_shadow_its_template_holds():
         assert got_deg < 0.12 and got_px < 0.15, (deg, got_deg, got_px)
         # the old shadow in the whole template pulls it off by more than twice that
         assert full_deg > 2 * got_deg and full_px > 2 * got_px, (deg, full_deg, full_px)
+
+
+def test_holds_still_marks_a_dark_body_part_over_textured_ground_but_not_its_shadow():
+    from truebox.generator.extract.fit import _holds_still
+
+    rng = np.random.default_rng(11)
+    n, h, w = 40, 6, 16
+    sums = np.zeros((5, h, w))
+    for i in range(n):
+        # crossing stripes slide under the template: the background under each pixel swings
+        back = np.where(((np.arange(w) + 2 * i) // 4) % 2, 180.0, 90.0)[None, :].repeat(h, 0) + rng.normal(0, 2, (h, w))
+        img = np.empty((h, w))
+        img[:, :4] = 30.0 + rng.normal(0, 3, (h, 4))  # a dark windscreen: ratio ~0.23, like a deep shadow
+        img[:, 4:8] = 0.3 * back[:, 4:8] + rng.normal(0, 3, (h, 4))  # the cast shadow beyond it
+        img[:, 8:12] = 210.0 + rng.normal(0, 6, (h, 4))  # a bright roof, noisier
+        img[:, 12:] = back[:, 12:]  # lit ground
+        sums += np.stack([img, back, img * img, back * back, img * back])
+    still = _holds_still(sums, n, min_swing=6.0)
+    assert still[:, :4].all() and still[:, 8:12].all()
+    assert not still[:, 4:8].any() and not still[:, 12:].any()
+    # over flat ground no shadow would have swung: nothing can be told, nothing is marked
+    flat = sums.copy()
+    flat[1] = 120.0 * n
+    flat[3] = 120.0**2 * n + 4.0 * n  # background std 2
+    flat[4] = flat[0] * 120.0
+    assert not _holds_still(flat, n, min_swing=6.0).any()
+
+
+def test_a_windscreen_at_the_shadow_end_is_no_shadow_where_textured_ground_slid_under_it():
+    from types import SimpleNamespace
+
+    from truebox.generator.extract.fit import _SHADOW_BINS
+
+    rng = np.random.default_rng(4)
+    h, w, n = 30, 90, 30
+    fitter = OrientedBoxFitter()
+    fitter._shadow_hist[np.searchsorted(_SHADOW_BINS, 0.4)] = 10 * fitter.min_shadow_pixels  # the capture's shadow: ratio 0.4
+    cover = np.zeros((h, w))
+    cover[5:25, 10:80] = 1.0  # body columns 10-69, windscreen 64-69, cast shadow 70-79 ahead of it
+    follow = np.zeros((5, h, w))
+    ratio_sum = np.zeros((h, w))
+    cand_sum = np.zeros((h, w))
+    for i in range(n):
+        back = np.where(((np.arange(w) + 3 * i) // 5) % 2, 170.0, 80.0)[None, :].repeat(h, 0) + rng.normal(0, 2, (h, w))
+        img = back.copy()
+        img[5:25, 10:64] = 200.0 + rng.normal(0, 4, (20, 54))
+        img[5:25, 64:70] = 0.4 * 125.0 + rng.normal(0, 3, (20, 6))  # as dark as the shadow, on average
+        img[5:25, 70:80] = 0.4 * back[5:25, 70:80] + rng.normal(0, 3, (20, 10))
+        r = img / back
+        cand = (r > 0.2) & (r < 0.6)
+        cand_sum += cand
+        ratio_sum += np.where(cand, r, 0.0)
+        follow += np.stack([img, back, img * img, back * back, img * back])
+    tpl = SimpleNamespace(fg_sum=cover * n, fg_count=n, cand_sum=cand_sum, ratio_sum=ratio_sum, travel=0.0, follow=follow)
+    _, shadow = fitter._shadow_maps(tpl)
+    assert shadow[8:22, 72:78].all()  # the cast shadow
+    assert not shadow[5:25, 64:70].any()  # the windscreen, as dark, held still while the stripes slid by
