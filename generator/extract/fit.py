@@ -1675,6 +1675,11 @@ def _mirror_axis(
 def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float, inward_only: bool = False, inside: int = 1) -> float:
     """Position of the strongest step of ``profile`` within ``search`` of ``at`` (parabolic peak), else ``at``.
 
+    A step counts when it is clear of the profile's flat parts (twice their median
+    gradient) and at least a tenth of the profile's strongest step: where the body
+    and what lies beyond it look alike (a dark windscreen against its cast shadow),
+    the image holds no edge and the coverage's own edge ``at`` stands.
+
     ``inward_only``: search only on the body's side of ``at`` (``inside`` = +1: larger
     ``t``, -1: smaller), plus one pixel: used where a cast shadow was cut from that
     side, whose outer edge must not be taken for the body's.
@@ -1687,8 +1692,8 @@ def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float, inw
     if sel.size < 3:
         return at
     i = sel[np.argmax(g[sel])]
-    if i in (sel[0], sel[-1]) or g[i] < 2.0 * np.median(g) + 1e-6:
-        return at  # no clear edge inside the window
+    if i in (sel[0], sel[-1]) or g[i] < max(2.0 * np.median(g), 0.1 * g.max()) + 1e-6:
+        return at  # no clear edge inside the window (the body's own steps are ten times stronger)
     off = _peak_offset(g[i - 1], g[i], g[i + 1])
     return float(t[i] + off * (t[1] - t[0]))
 

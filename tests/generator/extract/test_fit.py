@@ -637,3 +637,17 @@ def test_a_windscreen_at_the_shadow_end_is_no_shadow_where_textured_ground_slid_
     _, shadow = fitter._shadow_maps(tpl)
     assert shadow[8:22, 72:78].all()  # the cast shadow
     assert not shadow[5:25, 64:70].any()  # the windscreen, as dark, held still while the stripes slid by
+
+
+def test_an_end_as_dark_as_what_lies_beyond_keeps_the_coverage_edge_not_a_faint_step_inside():
+    h, w = 40, 120
+    cover = np.zeros((h, w))
+    cover[10:30, 20:80] = 1.0  # the body: columns 20-79
+    img = np.full((h, w), 100.0)  # lit ground
+    img[10:30, 20:70] = 200.0  # a white box
+    img[10:30, 70:80] = 30.0  # the cab's dark glass at the front ...
+    img[10:30, 77:80] = 33.0  # ... with a faint step inside it (a frame, compression)
+    img[8:32, 80:92] = 31.0  # and its cast shadow beyond, as dark
+    body = body_from_coverage(cover, 0.0, img)
+    assert body.length_px == pytest.approx(60.0, abs=0.5)
+    assert body.offset_px[0] == pytest.approx(49.5, abs=0.3)
