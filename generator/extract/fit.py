@@ -347,7 +347,8 @@ class OrientedBoxFitter:
             under it, where that background varied by at least ``min_ground_std`` grey levels,
             is ground or shadow, not body (see :func:`_follows_ground`).
         px_per_m, edge_slack_m: the plate's ground resolution (None: unknown) and how far
-            inside a blob mask's edge, in metres, a cast shadow's band may begin (at least 4 px).
+            inside a blob mask's edge, in metres, a cast shadow's band may begin (at least 4 px);
+            a body's edge is searched in its image within half of that of the mask's edge (at least 4 px).
         max_shadow_turn_deg: a vehicle that turned further over its confident frames has no
             cast shadow cut from its body (the shadow moved round it; see :meth:`_estimate_body`).
         mask_refine_at: after this many confident frames, the template's alignment mask
@@ -952,7 +953,9 @@ class OrientedBoxFitter:
             coverage = np.where(_deviant(tpl.follow, tpl.fg_count, coverage, colour=tpl.colour_sum) & ~shadowy, np.maximum(coverage, 1.0), coverage)
         # the masks reach past the body over plain ground (grown by morphology): a shadow band may start behind that rim
         rim = self._rim(tpl, coverage) if shadow is not None else None
-        body = body_from_coverage(coverage, angle_rad, tpl.chip, shadow=shadow, shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim)
+        # the image's edge is searched as far from the map's edge as half the masks may grow past the body
+        body = body_from_coverage(coverage, angle_rad, tpl.chip, search_px=max(4.0, 0.5 * self.edge_slack_px), shadow=shadow,
+                                  shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim)  # fmt: skip
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)

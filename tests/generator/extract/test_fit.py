@@ -651,3 +651,20 @@ def test_an_end_as_dark_as_what_lies_beyond_keeps_the_coverage_edge_not_a_faint_
     body = body_from_coverage(cover, 0.0, img)
     assert body.length_px == pytest.approx(60.0, abs=0.5)
     assert body.offset_px[0] == pytest.approx(49.5, abs=0.3)
+
+
+def test_on_a_fine_plate_the_body_edge_is_found_where_the_masks_grew_past_it_by_more_than_four_pixels():
+    from types import SimpleNamespace
+
+    h, w, n = 60, 160, 20
+    fitter = OrientedBoxFitter(px_per_m=28.0)  # the masks may grow 0.4 m = 11 px past a body
+    cover = np.zeros((h, w))
+    cover[18:42, 20:125] = 1.0  # the body is columns 20-119: its masks reached 5 px further at the front
+    chip = np.full((h, w), 100.0, np.float32)
+    chip[18:42, 20:120] = 200.0
+    tpl = SimpleNamespace(fg_sum=cover * n, fg_count=n, cand_sum=np.zeros((h, w)), ratio_sum=np.zeros((h, w)), travel=0.0,
+                          follow=np.zeros((5, h, w)), colour_sum=None, turned=0.0, heading_sum=1 + 0j, chip=chip,
+                          cx=(w - 1) / 2, cy=(h - 1) / 2, coarse=None)  # fmt: skip
+    body = fitter._estimate_body(tpl, angle_rad=0.0)
+    assert body.length_px == pytest.approx(100.0, abs=0.5)
+    assert body.width_px == pytest.approx(24.0, abs=0.5)
