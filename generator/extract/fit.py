@@ -1188,6 +1188,12 @@ def _attached_to_outside(shadow: np.ndarray, outside: np.ndarray) -> np.ndarray:
     return shadow & touch[lab]
 
 
+def _moments(sums: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel means of image and background, their variances and covariance over ``n`` frames, from ``(5, h, w)`` sums."""
+    si, sb, sii, sbb, sib = sums / n
+    return si, sb, np.maximum(sii - si * si, 0.0), np.maximum(sbb - sb * sb, 0.0), sib - si * sb
+
+
 def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -> np.ndarray:
     """Template pixels whose brightness follows the ground passing under them: ground or cast shadow, not body.
 
@@ -1211,10 +1217,7 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
     """
     if n < 5:
         return np.zeros(sums.shape[1:], bool)
-    si, sb, sii, sbb, sib = sums / n
-    var_i = np.maximum(sii - si * si, 0.0)
-    var_b = np.maximum(sbb - sb * sb, 0.0)
-    cov = sib - si * sb
+    si, sb, var_i, var_b, cov = _moments(sums, n)
     corr = cov / np.sqrt(var_i * var_b + 1e-9)
     # image = k * background: the regression slope equals the mean ratio (a body's slope is about 0)
     slope = cov / np.maximum(var_b, 1e-9)
@@ -1243,9 +1246,7 @@ def _holds_still(sums: np.ndarray, n: int, min_swing: float, margin: float = 1.5
     """
     if n < 5:
         return np.zeros(sums.shape[1:], bool)
-    si, sb, sii, sbb, _ = sums / n
-    var_i = np.maximum(sii - si * si, 0.0)
-    var_b = np.maximum(sbb - sb * sb, 0.0)
+    si, sb, var_i, var_b, _ = _moments(sums, n)
     r = si / np.maximum(sb, 1.0)
     swing = r * r * var_b
     return (swing >= min_swing**2) & (var_i * margin**2 < swing)
