@@ -345,7 +345,9 @@ class OrientedBoxFitter:
         min_ground_std, min_ground_corr: a template pixel whose brightness correlates in time
             (at least ``min_ground_corr``, and as a scaled copy of it) with the background plate
             under it, where that background varied by at least ``min_ground_std`` grey levels,
-            is ground or shadow, not body (see :func:`_follows_ground`).
+            is ground or shadow, not body (see :func:`_follows_ground`); a shadow-like pixel that held
+            still where a shadow would have swung by three times ``min_ground_std`` is body (see
+            :func:`_holds_still`).
         px_per_m, edge_slack_m: the plate's ground resolution (None: unknown) and how far
             inside a blob mask's edge, in metres, a cast shadow's band may begin (at least 4 px);
             a body's edge is searched in its image within half of that of the mask's edge (at least 4 px).
