@@ -24,7 +24,9 @@ per metre; from step 3 on only in padded tiles around the seeded components):
    texture (a cast shadow on textured ground) or, at the edge of the view and for
    pieces cut off a larger blob or lying just beside one, even grey dimming (the
    shadow of a vehicle still outside, a shadow cut off or parted from its vehicle)
-   leave no vehicle-sized part;
+   leave no vehicle-sized part; a blob that had a body in the last frame where it
+   still lies (box IoU at least 0.5) keeps it (a standing car whose mask wavers over
+   the markings it covers);
 5. a blob whose outline has edges in the background but not in the frame is a
    ghost: the plate shows an object that has left. Ghosts are never reported, and
    one seen in ``ghost_frames`` consecutive frames is written into this detector's
@@ -954,7 +956,9 @@ class MotionDetector:
                         # beside one of vehicle size); either way evenly grey dimming in it
                         # is the ground in shade, not a body.
                         beside = piece or (self._beside_px > 0 and self._beside(lab_whole, whole_area, j, (xl, yl, w, h), crop, min_px))
-                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, min_px, touches or beside, disc):
+                        # a body found here in the last frame does not turn into ground in place: a blob
+                        # whose outline wavers (paint that matches the markings it stands on) keeps it
+                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, min_px, touches or beside, disc) and self._verdict_age(box, min_iou=0.5, max_age=None) is None:
                             rejected.append((*box, 1, area))
                             continue  # the ground seen through a shadow or a gain change, no vehicle in it
                     if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):
@@ -1004,8 +1008,11 @@ class MotionDetector:
         g = self._mpp_grid
         return float((1 - a) * ((1 - b) * g[i, j] + b * g[i, j + 1]) + a * ((1 - b) * g[i + 1, j] + b * g[i + 1, j + 1]))
 
-    def _verdict_age(self, box: tuple[int, int, int, int], min_iou: float = 0.7, max_age: int = 8) -> int | None:
-        """Frames for which a blob in nearly this work box has passed the ground and ghost tests (None: test it)."""
+    def _verdict_age(self, box: tuple[int, int, int, int], min_iou: float = 0.7, max_age: int | None = 8) -> int | None:
+        """Frames for which a blob in nearly this work box has passed the ground and ghost tests (None: test it).
+
+        Only the last frame's blobs are remembered; ``max_age`` None takes a verdict of any age.
+        """
         x0, y0, x1, y1 = box
         for a0, b0, a1, b1, age in self._passed:
             iw = min(x1, a1) - max(x0, a0)
@@ -1013,7 +1020,7 @@ class MotionDetector:
             if iw <= 0 or ih <= 0:
                 continue
             inter = iw * ih
-            if inter >= min_iou * ((x1 - x0) * (y1 - y0) + (a1 - a0) * (b1 - b0) - inter) and age < max_age:
+            if inter >= min_iou * ((x1 - x0) * (y1 - y0) + (a1 - a0) * (b1 - b0) - inter) and (max_age is None or age < max_age):
                 return age
         return None
 

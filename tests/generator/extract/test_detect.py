@@ -444,3 +444,21 @@ def test_structure_inside_a_blob_tells_a_body_from_dimmed_ground():
     flat = ground.copy()
     flat[inside] = 88.0
     assert not MotionDetector._structured(noisy(flat), ground, inside, ring)
+
+
+def test_a_body_found_in_the_last_frame_does_not_turn_into_ground_in_place():
+    plate = _road()
+    det = _detector(plate)
+    rng = np.random.default_rng(12)
+    frame = plate.copy()
+    _car(frame, (300, 300), 4.5, 1.8, 30, (190, 190, 195))
+    assert len(det.detect(_noisy(frame, rng), 0, 0.0)) == 1
+    # from now on the ground test finds no body in any blob (as it may, now and then, in a
+    # standing car whose mask wavers over markings): the car found before stays, a new one does not
+    det._has_body = lambda *a, **k: False
+    for k in range(1, 12):
+        if k == 5:
+            _car(frame, (600, 120), 4.5, 1.8, 0, (60, 60, 150))
+        blobs = det.detect(_noisy(frame, rng), k, k / 10)
+        assert len(blobs) == 1, k
+        assert np.hypot(*(blobs.centroid_px[0] - (300, 300))) < 4
