@@ -24,9 +24,9 @@ per metre; from step 3 on only in padded tiles around the seeded components):
    texture (a cast shadow on textured ground) or, at the edge of the view and for
    pieces cut off a larger blob or lying just beside one, even grey dimming (the
    shadow of a vehicle still outside, a shadow cut off or parted from its vehicle)
-   leave no vehicle-sized part; a blob that had a body in the last frame where it
-   still lies (box IoU at least 0.5) keeps it (a standing car whose mask wavers over
-   the markings it covers);
+   leave no vehicle-sized part; a blob that had a body in the last frame in nearly
+   the same box (IoU at least 0.7, as for reusing a verdict) keeps it when tested
+   again (a standing car whose mask wavers over the markings it covers);
 5. a blob whose outline has edges in the background but not in the frame is a
    ghost: the plate shows an object that has left. Ghosts are never reported, and
    one seen in ``ghost_frames`` consecutive frames is written into this detector's
@@ -956,9 +956,10 @@ class MotionDetector:
                         # beside one of vehicle size); either way evenly grey dimming in it
                         # is the ground in shade, not a body.
                         beside = piece or (self._beside_px > 0 and self._beside(lab_whole, whole_area, j, (xl, yl, w, h), crop, min_px))
-                        # a body found here in the last frame does not turn into ground in place: a blob
-                        # whose outline wavers (paint that matches the markings it stands on) keeps it
-                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, min_px, touches or beside, disc) and self._verdict_age(box, min_iou=0.5, max_age=None) is None:
+                        # a body found in nearly this box in the last frame does not turn into ground in
+                        # place when tested again: a blob whose outline wavers (paint that matches the
+                        # markings it stands on) keeps it
+                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, min_px, touches or beside, disc) and self._verdict_age(box, min_iou=0.7, max_age=None) is None:
                             rejected.append((*box, 1, area))
                             continue  # the ground seen through a shadow or a gain change, no vehicle in it
                     if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):
