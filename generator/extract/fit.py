@@ -776,11 +776,8 @@ class OrientedBoxFitter:
             sun = views[2]  # no consensus over the tracks (yet): this track's own shadow
         if sun is None:
             return tpl  # no shadow known to move: the whole template holds
-        shaded = [False] * 4  # (rear, front, left, right) in the body's frame
-        for h in (h0, angle):
-            ca, sa = np.cos(h + body.angle_rad), np.sin(h + body.angle_rad)
-            dx, dy = ca * sun[0] + sa * sun[1], -sa * sun[0] + ca * sun[1]
-            shaded = [s or f for s, f in zip(shaded, (dx < -0.15, dx > 0.15, dy < -0.15, dy > 0.15))]
+        # (rear, front, left, right) in the body's frame, at the chip's heading or this one
+        shaded = [a or b for a, b in zip(_sun_sides(h0 + body.angle_rad, sun), _sun_sides(angle + body.angle_rad, sun))]
         key = tuple(shaded)
         if key not in views[3]:
             rr, cc = np.mgrid[0 : tpl.h, 0 : tpl.w]
@@ -945,9 +942,7 @@ class OrientedBoxFitter:
         if shadow is not None and sun is not None and tpl.heading_sum != 0:
             # the capture's one sun: a shadow can only lie on the sides facing away from it
             # (in the template's mean heading over the frames of its map: a vehicle may turn)
-            ca, sa = np.cos(np.angle(tpl.heading_sum)), np.sin(np.angle(tpl.heading_sum))
-            dx, dy = ca * sun[0] + sa * sun[1], -sa * sun[0] + ca * sun[1]
-            sides = (dx < -0.15, dx > 0.15, dy < -0.15, dy > 0.15)
+            sides = _sun_sides(float(np.angle(tpl.heading_sum)), sun)
         coverage = np.where(_follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr), 0.0, coverage)
         if angle_rad is None:
             # a vehicle that stood: no motion told its masks from the ground, the mean image still does
@@ -1045,6 +1040,17 @@ class OrientedBoxFitter:
                 sun = mean / np.linalg.norm(mean)
         self._sun = (self._learned, sun)
         return sun
+
+
+def _sun_sides(heading_rad: float, sun: np.ndarray, min_share: float = 0.15) -> tuple[bool, bool, bool, bool]:
+    """The sides of a frame at plate angle ``heading_rad`` a cast shadow may lie on: (low x, high x, low y, high y).
+
+    ``sun`` is the unit plate vector from a vehicle towards its shadow; a side counts
+    when that vector leans towards it by more than ``min_share``.
+    """
+    ca, sa = np.cos(heading_rad), np.sin(heading_rad)
+    dx, dy = ca * sun[0] + sa * sun[1], -sa * sun[0] + ca * sun[1]
+    return (bool(dx < -min_share), bool(dx > min_share), bool(dy < -min_share), bool(dy > min_share))
 
 
 def _shadow_excess(core: np.ndarray, shadow: np.ndarray, skip: int = 4, lead: np.ndarray | None = None) -> tuple[float, float, float, float] | None:
