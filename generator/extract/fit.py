@@ -951,8 +951,10 @@ class OrientedBoxFitter:
         # the masks reach past the body over plain ground (grown by morphology): a shadow band may start behind that rim
         rim = self._rim(tpl, coverage) if shadow is not None else None
         # the image's edge is searched as far from the map's edge as half the masks may grow past the body
+        # over ground that slid under it the rim is known: the image's edge lies no further inside it than the edge's blur
+        blur = max(1.5, 0.25 * self.edge_slack_px) if rim is not None and tpl.travel >= self.edge_slack_px + 4.0 else None
         body = body_from_coverage(coverage, angle_rad, tpl.chip, search_px=max(4.0, 0.5 * self.edge_slack_px), shadow=shadow,
-                                  shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim)  # fmt: skip
+                                  shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim, edge_blur_px=blur)  # fmt: skip
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
@@ -1345,6 +1347,7 @@ def body_from_coverage(
     shadow_sides: tuple[bool, bool, bool, bool] = (True, True, True, True),
     edge_slack_px: float = 4.0,
     rim: np.ndarray | None = None,
+    edge_blur_px: float | None = None,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -1367,6 +1370,14 @@ def body_from_coverage(
             a shadow band may also begin that far behind it, and at an end no shadow
             was cut from, a run of it no deeper than ``edge_slack_px`` leaves the
             lines that give the length (:func:`_trim_ground_ends`).
+        edge_blur_px: with ``rim`` known (the ground slid under the map), on a side (not
+            an end) no shadow was cut from, the image's edge lies no further inside the
+            map's edge than the rim there (median over the central half of the body)
+            plus this: past plain ground and the edge's blur begins the body, and a
+            stronger step further in is its own (the dark band of a side window inside
+            a light body's rim). The ends stay free: ground the rim test misses there
+            (the masks grow furthest along the motion) would hold them out. None:
+            anywhere within ``search_px`` on every side.
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1470,8 +1481,12 @@ def body_from_coverage(
         img = cv2.remap(np.asarray(image, dtype=np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         px = img[ysel].mean(axis=0)
         py = img[:, xsel].mean(axis=1)
+        deep = [None, None]
+        if edge_blur_px is not None and rim is not None:
+            depth = _side_rim_depths(aligned >= 0.5, _resampled(rim, mapx, mapy), 2) * step
+            deep = [None if inward[2 + i] else float(depth[i]) + edge_blur_px for i in range(2)]
         x0, x1 = _edge_near(xs, px, x0, search_px, inward[0], +1), _edge_near(xs, px, x1, search_px, inward[1], -1)
-        y0, y1 = _edge_near(ys, py, y0, search_px, inward[2], +1), _edge_near(ys, py, y1, search_px, inward[3], -1)
+        y0, y1 = _edge_near(ys, py, y0, search_px, inward[2], +1, deep[0]), _edge_near(ys, py, y1, search_px, inward[3], -1, deep[1])
     if not (x1 > x0 and y1 > y0):
         return None
     xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
@@ -1527,6 +1542,21 @@ def _trim_ground_ends(
         clear = (col < (first + cut)[:, None]) if side == 0 else (col > (last - cut)[:, None])
         out = np.where(clear & ((cut > 0) & central)[:, None], 0.0, out)
     return out
+
+
+def _side_rim_depths(core: np.ndarray, rim: np.ndarray, gap: int) -> np.ndarray:
+    """Median depth (samples) of the ``rim`` run from the low and the high row side of ``core`` inwards.
+
+    ``core`` and ``rim`` are ``(h, w)`` bool on the body-aligned grid (columns along
+    the body); the median is over the central half of the columns. A run may begin
+    and pause ``gap`` samples (see :func:`_edge_runs`). ``(2,)`` float.
+    """
+    lines = np.flatnonzero(core.any(axis=0))
+    if lines.size < 4:
+        return np.zeros(2)
+    mid = _central(lines)
+    first, last = _extent(core.T)
+    return np.array([float(np.median(_edge_runs(rim.T, first, last, gap, reverse=side)[mid])) for side in (False, True)])
 
 
 def _resampled(mask: np.ndarray | None, mapx: np.ndarray, mapy: np.ndarray) -> np.ndarray | None:
@@ -1684,7 +1714,9 @@ def _mirror_axis(
     return float(cands[k] + _peak_offset(scores[k - 1], scores[k], scores[k + 1]) * step)
 
 
-def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float, inward_only: bool = False, inside: int = 1) -> float:
+def _edge_near(
+    t: np.ndarray, profile: np.ndarray, at: float, search: float, inward_only: bool = False, inside: int = 1, max_inward: float | None = None
+) -> float:
     """Position of the strongest step of ``profile`` within ``search`` of ``at`` (parabolic peak), else ``at``.
 
     A step counts when it is clear of the profile's flat parts (twice their median
@@ -1700,6 +1732,8 @@ def _edge_near(t: np.ndarray, profile: np.ndarray, at: float, search: float, inw
     near = np.abs(t - at) <= search
     if inward_only:
         near &= inside * (t - at) >= -1.0
+    if max_inward is not None:
+        near &= inside * (t - at) <= max_inward
     sel = np.flatnonzero(near)
     if sel.size < 3:
         return at

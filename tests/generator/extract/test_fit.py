@@ -668,3 +668,29 @@ def test_on_a_fine_plate_the_body_edge_is_found_where_the_masks_grew_past_it_by_
     body = fitter._estimate_body(tpl, angle_rad=0.0)
     assert body.length_px == pytest.approx(100.0, abs=0.5)
     assert body.width_px == pytest.approx(24.0, abs=0.5)
+
+
+def test_a_dark_side_window_inside_a_light_body_is_not_taken_for_its_side_where_the_ground_is_known():
+    h, w = 50, 110
+    cover = np.zeros((h, w))
+    cover[13:37, 19:91] = 1.0  # the masks grew 1 px past the body (rows 14-35: 22 px; columns 20-89)
+    img = np.full((h, w), 94.0, np.float32)  # grey ground
+    img[14:36, 20:90] = 111.0  # a light body, its outline a weak step ...
+    img[16:34, 35:75] = 120.0  # ... its roof lighter still ...
+    img[16:18, 35:75] = 70.0  # ... between dark side windows, much stronger steps 2 px inside
+    img[32:34, 35:75] = 70.0
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    no_ground = np.zeros((h, w), bool)  # moving over known ground: no plain ground inside the masks
+    body = body_from_coverage(cover, 0.0, img, search_px=4.0, rim=no_ground, edge_blur_px=1.5)
+    assert body.width_px == pytest.approx(22.0, abs=1.0)
+    assert body.offset_px[1] == pytest.approx(24.5, abs=0.3)
+    # without the ground known, the strongest step near the masks' edge is the window's
+    assert body_from_coverage(cover, 0.0, img, search_px=4.0, rim=no_ground).width_px < 19.0
+    # where the masks grew over plain ground (the rim, 4 px on one side), the side's edge is looked for past it
+    grown = cover.copy()
+    grown[9:13, 19:91] = 1.0
+    rim = np.zeros((h, w), bool)
+    rim[9:13, 19:91] = True
+    body = body_from_coverage(grown, 0.0, img, search_px=5.0, rim=rim, edge_blur_px=1.5)
+    assert body.width_px == pytest.approx(22.0, abs=1.0)
+    assert body.offset_px[1] == pytest.approx(24.5, abs=0.5)
