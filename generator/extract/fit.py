@@ -950,11 +950,12 @@ class OrientedBoxFitter:
             coverage = np.where(_deviant(tpl.follow, tpl.fg_count, coverage, colour=tpl.colour_sum) & ~shadowy, np.maximum(coverage, 1.0), coverage)
         # the masks reach past the body over plain ground (grown by morphology): a shadow band may start behind that rim
         rim = self._rim(tpl, coverage) if shadow is not None else None
-        # the image's edge is searched as far from the map's edge as half the masks may grow past the body
+        # the image's edge is searched as far from the map's edge as half the masks may grow past the body;
         # over ground that slid under it the rim is known: the image's edge lies no further inside it than the edge's blur
-        blur = max(1.5, 0.25 * self.edge_slack_px) if rim is not None and tpl.travel >= self.edge_slack_px + 4.0 else None
+        moved = tpl.travel >= self.edge_slack_px + 4.0
+        blur = max(1.5, 0.25 * self.edge_slack_px) if rim is not None and moved else None
         body = body_from_coverage(coverage, angle_rad, tpl.chip, search_px=max(4.0, 0.5 * self.edge_slack_px), shadow=shadow,
-                                  shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim, edge_blur_px=blur)  # fmt: skip
+                                  shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim, edge_blur_px=blur, stood=not moved)  # fmt: skip
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
@@ -1023,23 +1024,31 @@ class OrientedBoxFitter:
         Each track with a shadow beyond its outline votes with the direction of its
         shadow's excess (see :func:`_shadow_excess`); the sun is one for the whole
         capture, so the votes agree where they are shadows, and a vehicle's own dark
-        paint, which may lie on any side, does not carry the vote.
+        paint, which may lie on any side, does not carry the vote. At least
+        ``min_tracks`` tracks must vote. Where all their votes disagree, those of
+        the tracks that moved decide, one of them enough: the ground slid under
+        those, so what held still was body (see :func:`_holds_still`), while a
+        standing dark car's shadow-like paint reaches across its body and its vote
+        may point anywhere.
         """
         if self._sun[0] == self._learned:
             return self._sun[1]
-        votes = []
+        moving, standing = [], []
         if self.shadow_ratio_estimate() is not None:
             for tpl in list(self._templates.values()) + list(self._retired.values()):
                 if tpl.fg_count < 5 or tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
                     continue
                 v = self._shadow_vote(tpl)
                 if v is not None:
-                    votes.append(v)
+                    (moving if tpl.travel >= self.edge_slack_px + 4.0 else standing).append(v)
         sun = None
-        if len(votes) >= min_tracks:
-            mean = np.mean(votes, axis=0)
-            if np.linalg.norm(mean) >= min_agreement:
-                sun = mean / np.linalg.norm(mean)
+        if len(moving) + len(standing) >= min_tracks:
+            # where all the votes disagree, those of the tracks that moved decide
+            for votes in (moving + standing, moving):
+                mean = np.mean(votes, axis=0) if votes else np.zeros(2)
+                if np.linalg.norm(mean) >= min_agreement:
+                    sun = mean / np.linalg.norm(mean)
+                    break
         self._sun = (self._learned, sun)
         return sun
 
@@ -1348,6 +1357,7 @@ def body_from_coverage(
     edge_slack_px: float = 4.0,
     rim: np.ndarray | None = None,
     edge_blur_px: float | None = None,
+    stood: bool = False,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -1378,6 +1388,11 @@ def body_from_coverage(
             a light body's rim). The ends stay free: ground the rim test misses there
             (the masks grow furthest along the motion) would hold them out. None:
             anywhere within ``search_px`` on every side.
+        stood: the body stood over the map's frames. No motion told its masks from a
+            cast shadow they took in, and a dark body's shadow-like paint keeps the
+            shadow's excess from showing (nothing is cut): the edges' midpoint may lie
+            far off the centre line, so the mirror line is searched within a quarter
+            of the body's width of it (else within ``search_px``).
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1493,7 +1508,8 @@ def body_from_coverage(
     if image is not None:
         # a vehicle seen from above is mirror-symmetric about its axis, its shadow is not:
         # the symmetry line is the centre line, and only the nearer side's edge is the body's
-        axis = _mirror_axis(img, aligned >= 0.9, ys, xsel, ym, search_px, 0.75 * edge_slack_px)
+        reach = max(search_px, 0.25 * (y1 - y0)) if stood else search_px
+        axis = _mirror_axis(img, aligned >= 0.9, ys, xsel, ym, reach, 0.75 * edge_slack_px)
         if axis is not None:
             half = min(axis - y0, y1 - axis)
             if half > 0.25 * (y1 - y0):

@@ -694,3 +694,44 @@ def test_a_dark_side_window_inside_a_light_body_is_not_taken_for_its_side_where_
     body = body_from_coverage(grown, 0.0, img, search_px=5.0, rim=rim, edge_blur_px=1.5)
     assert body.width_px == pytest.approx(22.0, abs=1.0)
     assert body.offset_px[1] == pytest.approx(24.5, abs=0.5)
+
+
+def test_a_standing_dark_car_does_not_outvote_a_moving_vehicle_on_the_sun():
+    from types import SimpleNamespace
+
+    fitter = OrientedBoxFitter(px_per_m=12.0)
+    fitter.shadow_ratio_estimate = lambda: 0.5
+    votes = {}
+
+    def track(tid, travel, vote):
+        votes[tid] = np.asarray(vote, float)
+        return SimpleNamespace(tid=tid, fg_count=30, turned=0.0, travel=travel)
+
+    def sun(*tracks):
+        fitter._templates = {t.tid: t for t in tracks}
+        fitter._learned += 1  # what was learned changed: vote again
+        return fitter.shadow_direction()
+
+    fitter._shadow_vote = lambda tpl: votes[tpl.tid]
+    moving = track(1, 200.0, [0.0, 1.0])
+    standing = track(2, 0.1, [0.0, -1.0])  # a dark car's paint reads as a shadow on its far side
+    assert np.allclose(sun(moving, standing), [0.0, 1.0])
+    assert sun(moving) is None and sun(standing) is None  # one track alone decides nothing
+    assert sun(standing, track(3, 0.0, [0.1, -1.0]))[1] < -0.9  # where none moved, the standing ones vote
+
+
+def test_a_standing_dark_body_is_centred_on_its_mirror_line_beside_a_shadow_the_masks_took_in():
+    h, w = 120, 200
+    cover = np.zeros((h, w))
+    cover[30:91, 40:160] = 1.0  # a dark body (rows 30-69) and its cast shadow below it (rows 70-90)
+    img = np.full((h, w), 60.0, np.float32)
+    img[70:91, 40:160] = 30.0  # the shadow: half the ground
+    img[30:70, 40:160] = 20.0  # the body, darker still ...
+    img[38:62, 70:130] = 38.0  # ... with its lighter glass about its centre line (row 49.5)
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    body = body_from_coverage(cover, None, img, search_px=4.0, stood=True)  # no heading from motion
+    assert body.width_px == pytest.approx(40.0, abs=0.5)
+    assert body.offset_px[1] == pytest.approx(49.5, abs=0.3)
+    # a body that moved (its masks told from its shadow by the ground sliding under it) has its mirror line
+    # looked for near its edges' midpoint only
+    assert body_from_coverage(cover, None, img, search_px=4.0).width_px > 55.0
