@@ -952,8 +952,8 @@ class OrientedBoxFitter:
         rim = self._rim(tpl, coverage) if shadow is not None else None
         # the image's edge is searched as far from the map's edge as half the masks may grow past the body;
         # over ground that slid under it the rim is known: the image's edge lies no further inside it than the edge's blur
-        moved = tpl.travel >= self.edge_slack_px + 4.0
-        blur = max(1.5, 0.25 * self.edge_slack_px) if rim is not None and moved else None
+        moved = self._moved(tpl)
+        blur = max(1.5, 0.25 * self.edge_slack_px) if moved else None
         body = body_from_coverage(coverage, angle_rad, tpl.chip, search_px=max(4.0, 0.5 * self.edge_slack_px), shadow=shadow,
                                   shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim, edge_blur_px=blur, stood=not moved)  # fmt: skip
         if body is None:
@@ -985,17 +985,24 @@ class OrientedBoxFitter:
         shadow &= ~_holds_still(tpl.follow, tpl.fg_count, 3.0 * self.min_ground_std)
         return coverage, _attached_to_outside(shadow, outside | self._rim(tpl, coverage))
 
+    def _rim_depth_px(self) -> float:
+        """How deep inside a coverage map's edge its plain-ground rim is looked for (the masks' slack plus 4 px)."""
+        return self.edge_slack_px + 4.0
+
+    def _moved(self, tpl: _Template) -> bool:
+        """Whether the template moved at least the rim's depth over the frames of its map: the ground slid under it."""
+        return tpl.travel >= self._rim_depth_px()
+
     def _rim(self, tpl: _Template, coverage: np.ndarray) -> np.ndarray:
         """The plain-ground rim of a template's coverage map (see :func:`_ground_rim`), ``(h, w)`` bool.
 
-        Only for a template that moved at least the rim's depth over the frames of its
-        map: the ground then slid under the rim, and a pixel whose mean is the ground's
-        is ground. A standing vehicle's map edge can be paint that matches the ground.
+        Only for a template that moved (:meth:`_moved`): the ground then slid under the
+        rim, and a pixel whose mean is the ground's is ground. A standing vehicle's map
+        edge can be paint that matches the ground.
         """
-        depth = self.edge_slack_px + 4.0
-        if tpl.travel < depth:
+        if not self._moved(tpl):
             return np.zeros(coverage.shape, bool)
-        return _ground_rim(tpl.follow, tpl.fg_count, coverage, depth, colour=tpl.colour_sum)
+        return _ground_rim(tpl.follow, tpl.fg_count, coverage, self._rim_depth_px(), colour=tpl.colour_sum)
 
     def _shadow_vote(self, tpl: _Template) -> np.ndarray | None:
         """Unit plate vector from one track's body towards its cast shadow: its shadow's excess beyond its outline.
@@ -1040,7 +1047,7 @@ class OrientedBoxFitter:
                     continue
                 v = self._shadow_vote(tpl)
                 if v is not None:
-                    (moving if tpl.travel >= self.edge_slack_px + 4.0 else standing).append(v)
+                    (moving if self._moved(tpl) else standing).append(v)
         sun = None
         if len(moving) + len(standing) >= min_tracks:
             # where all the votes disagree, those of the tracks that moved decide
