@@ -958,8 +958,8 @@ class MotionDetector:
                         beside = piece or (self._beside_px > 0 and self._beside(lab_whole, whole_area, j, (xl, yl, w, h), crop, min_px))
                         # a body found in nearly this box in the last frame does not turn into ground in
                         # place when tested again: a blob whose outline wavers (paint that matches the
-                        # markings it stands on) keeps it
-                        if not self._has_body(fn, bg, crop, (x, y, w, h), lo, min_px, touches or beside, disc) and self._verdict_age(box, min_iou=0.7, max_age=None) is None:
+                        # markings it stands on) keeps it, and its ground test is not run
+                        if self._verdict_age(box, min_iou=0.7, max_age=None) is None and not self._has_body(fn, bg, crop, (x, y, w, h), lo, min_px, touches or beside, disc):
                             rejected.append((*box, 1, area))
                             continue  # the ground seen through a shadow or a gain change, no vehicle in it
                     if self._is_ghost(fn_t, bg_t, lab, i, (xl, yl, w, h)):

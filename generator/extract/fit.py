@@ -1749,7 +1749,8 @@ def _edge_near(
 
     ``inward_only``: search only on the body's side of ``at`` (``inside`` = +1: larger
     ``t``, -1: smaller), plus one pixel: used where a cast shadow was cut from that
-    side, whose outer edge must not be taken for the body's.
+    side, whose outer edge must not be taken for the body's. ``max_inward``: search
+    no further than that on the body's side of ``at`` (None: ``search``).
     """
     g = np.abs(np.gradient(cv2.GaussianBlur(profile.reshape(1, -1).astype(np.float32), (0, 0), 1.5).ravel()))
     near = np.abs(t - at) <= search
