@@ -7,6 +7,8 @@ frame and prints, side by side:
 - recall / precision over fully visible vehicle-frames, id switches, yaw flips;
 - RMSE of the centre C (m) and of yaw (deg), length / width error (m);
 - standing vehicles: std of position (m) and yaw (rad);
+- the angle between the cast-shadow direction extract found (``extract.json``) and
+  the renderer's sun (NaN where no two tracks' shadows agreed): the shadow cut relies on it;
 - speed: extract throughput / decode-only throughput of the same file (same run),
   and where the time goes: the CPU cores each kept busy and CPU ms per frame (all
   threads), and the fitter's own time per frame;
@@ -65,6 +67,16 @@ def decode_fps(video: Path) -> tuple[float, float]:
 
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def shadow_error_deg(extract_info: dict, truth_path: Path) -> float:
+    """Angle between the shadow direction extract found and the renderer's (NaN where either is missing)."""
+    raw = (pq.read_schema(truth_path).metadata or {}).get(b"truebox.synth.shadow_offset_per_m")
+    found = (extract_info.get("shadow") or {}).get("azimuth_deg")
+    if raw is None or found is None:
+        return float("nan")
+    e, n = json.loads(raw)
+    return float(abs(np.degrees(_wrap(np.deg2rad(found) - np.arctan2(n, e)))))
 
 
 def match(est, tru, gate_m: float = 1.5):
@@ -282,10 +294,12 @@ def main() -> int:
         tracks = run_extract(spec, out, progress=False)
         secs = time.perf_counter() - t0
         cpu = time.process_time() - c0
-        n_frames = json.loads((out / "extract.json").read_text())["counts"]["frames"]
+        info = json.loads((out / "extract.json").read_text())
+        n_frames = info["counts"]["frames"]
         est = pq.read_table(tracks).to_pandas()
         tru = pq.read_table(spec.truth).to_pandas()
         res = score(est, tru)
+        res["shadow_dir_err_deg"] = shadow_error_deg(info, spec.truth)
         res["extract_fps"] = n_frames / secs
         res["decode_fps"] = dec
         res["extract_over_decode"] = res["extract_fps"] / dec
@@ -327,6 +341,8 @@ def print_result(sc: str, spec_path: Path, r: dict) -> None:
     row("width error (m)", r["width_err_m"], target="<=0.1")
     row("standing pos std (m)", r["standing_pos_std_m"], target="<=0.01")
     row("standing yaw std (rad)", r["standing_yaw_std_rad"], target="<=0.001")
+    # the sun the shadow cut relies on (nan: no two tracks' shadows agreed)
+    row("shadow direction err (deg)", r["shadow_dir_err_deg"])
     row("extract fps", r["extract_fps"])
     row("decode-only fps", r["decode_fps"])
     row("extract / decode", r["extract_over_decode"], target=">=0.8")
@@ -346,7 +362,7 @@ def print_summary(results: dict) -> None:
     """One line per capture and the mean / worst over all of them."""
     keys = [("recall", "recall", min), ("precision", "precision", min), ("pos_rmse_m", "C RMSE m", max),
             ("yaw_rmse_deg", "yaw RMSE deg", max), ("length_err_m", "length err m", max), ("width_err_m", "width err m", max),
-            ("id_switches", "id sw", max), ("yaw_flips", "flips", max)]  # fmt: skip
+            ("id_switches", "id sw", max), ("yaw_flips", "flips", max), ("shadow_dir_err_deg", "shadow deg", np.nanmax)]  # fmt: skip
     print(f"\n== summary over {len(results)} captures")
     print(f"{'capture':16s}" + "".join(f"{name:>14s}" for _, name, _ in keys))
     for cap, r in results.items():

@@ -592,6 +592,25 @@ def _versions() -> dict[str, str]:
     return out
 
 
+def _shadow_summary(fitter: OrientedBoxFitter, ground_map: GroundMap, plate_size: tuple[int, int]) -> dict:
+    """The capture's cast shadow as the fitter found it: its brightness ratio and its direction.
+
+    ``direction_plate``: unit plate vector from a vehicle towards its shadow (u right,
+    v down); ``azimuth_deg``: the same on the ground, degrees counter-clockwise from +X
+    (east), taken at the plate's centre. Each is None where the capture gave none (no
+    clear shadow ratio, or fewer than two tracks whose shadows agree).
+    """
+    ratio = fitter.shadow_ratio_estimate()
+    d = fitter.shadow_direction()
+    out = {"ratio": None if ratio is None else round(float(ratio), 3), "direction_plate": None, "azimuth_deg": None}
+    if d is not None:
+        c = 0.5 * np.asarray(plate_size, dtype=np.float64)
+        g = ground_map.to_ground(np.stack([c, c + 10.0 * np.asarray(d, dtype=np.float64)]))
+        out["direction_plate"] = [round(float(d[0]), 4), round(float(d[1]), 4)]
+        out["azimuth_deg"] = round(float(np.degrees(np.arctan2(g[1, 1] - g[0, 1], g[1, 0] - g[0, 0]))), 2)
+    return out
+
+
 def _registration_summary(regs: list) -> dict:
     if not regs:
         return {"frames": 0}
@@ -727,6 +746,7 @@ def _run_extract(spec, out_dir, *, overlay: bool, progress: bool) -> Path:
         "versions": _versions(),
         "schema_version": T.SCHEMA_VERSION,
         "registration": _registration_summary(regs),
+        "shadow": _shadow_summary(fitter, ground_map, background.size),
         "counts": {
             "frames": len(regs),
             "tracks": len(per_track),

@@ -280,7 +280,9 @@ def _render(scenario, out, seed, seconds, size, gsd, fps, roadside, gps, dropped
         rows = vehicle_rows(v, frames_kept, t_kept, scene.H_plate_from_ground, size, refs, cfg.standstill_speed_mps, occ)
         if rows is not None:
             parts.append(rows)
-    meta = {"truebox.synth.scenario": cfg.name, "truebox.synth.seed": str(seed), "truebox.synth.version": SYNTH_VERSION}
+    meta = {"truebox.synth.scenario": cfg.name, "truebox.synth.seed": str(seed), "truebox.synth.version": SYNTH_VERSION,
+            # the cast shadow's offset on the ground (X east, Y north) per metre of a body's height
+            "truebox.synth.shadow_offset_per_m": json.dumps([round(float(sun[0]), 6), round(float(sun[1]), 6)])}  # fmt: skip
     write_parquet(truth_table(parts, list(refs)), out / "truth.parquet", meta)
     write_parquet(frames_table(times, H_plate_from_frame, dropped), out / "truth_frames.parquet", meta)
 

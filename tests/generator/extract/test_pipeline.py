@@ -435,6 +435,24 @@ def test_run_extract_writes_tracks_and_summary(tmp_path):
     assert not list(out.glob(".*tmp*"))
 
 
+def test_extract_summary_gives_the_capture_sun_on_the_ground(synth_capture_small, tmp_path):
+    # the mcity capture: a truck and a car in the sun. extract.json tells where their shadows lie, on the
+    # ground (X east, Y north); the renderer's own sun is in the truth's metadata. A plate direction read
+    # with v up, or the vote's sign turned, is 30 to 180 degrees off
+    import json
+
+    from truebox.generator.extract.pipeline import run_extract
+    from truebox.generator.spec import load_spec
+
+    run_extract(load_spec(synth_capture_small), tmp_path / "out", progress=False)
+    shadow = json.loads((tmp_path / "out" / "extract.json").read_text())["shadow"]
+    e, n = json.loads(pq.read_schema(synth_capture_small.parent / "truth.parquet").metadata[b"truebox.synth.shadow_offset_per_m"])
+    assert shadow["ratio"] is not None and 0.3 < shadow["ratio"] < 0.7
+    off = np.angle(np.exp(1j * (np.deg2rad(shadow["azimuth_deg"]) - np.arctan2(n, e))))
+    assert abs(np.degrees(off)) < 20.0, (shadow, e, n)
+    assert abs(np.hypot(*shadow["direction_plate"]) - 1.0) < 1e-3
+
+
 def test_run_extract_without_vehicles_gives_an_empty_table(tmp_path):
     from truebox.generator.extract.pipeline import run_extract
     from truebox.generator.spec import load_spec
