@@ -15,7 +15,11 @@ frame and prints, side by side:
   fitter time per vehicle-frame vs the paper's search (rotated template NCC,
   ``cv2.matchTemplate(TM_CCOEFF_NORMED)``, 360 degrees in 1 degree steps inside the
   detection box, template cut at the true pose: the baseline's best case), on a
-  sample of vehicle-frames, with both methods' errors on that sample.
+  sample of vehicle-frames, with both methods' errors on that sample. The ratio is
+  printed twice: in wall time (the fitter's inside the run, where it waits for a core
+  while decoding and detection run beside it on the same cores; the search's in a
+  pass of its own) and in CPU time (each one's own thread: both run on one thread,
+  OpenCV's masked matchTemplate and the fitter's small-window calls alike).
 
 Usage:
     python scripts/bench_accuracy.py [--scenarios mcity random replay] [--size 1920 1080]
@@ -197,7 +201,7 @@ def baseline(spec, tru, n_samples: int, rng: np.random.Generator) -> dict:
         first_frame[k] = int(vis[vis["track_id"] == k]["frame"].min())
     sample = vis.sample(n=min(n_samples, len(vis)), random_state=int(rng.integers(1 << 31)))
     wanted = set(sample["frame"]) | set(first_frame.values())
-    errs_pos, errs_yaw, secs, n = [], [], 0.0, 0
+    errs_pos, errs_yaw, secs, cpu, n = [], [], 0.0, 0.0, 0
     for det in front.iter_detections(spec, progress=False):
         f = int(det.frame.index)
         if f not in wanted or not det.registration.ok:
@@ -223,9 +227,10 @@ def baseline(spec, tru, n_samples: int, rng: np.random.Generator) -> dict:
                 continue
             c_true = np.array([r["center_u_px"], r["center_v_px"]])
             bi = int(np.argmin(np.linalg.norm(det.blobs.centroid_px - c_true, axis=1)))
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             c, a = paper_search(gray, det.blobs.boxes_xyxy[bi], templates[k])
             secs += time.perf_counter() - t0
+            cpu += time.thread_time() - c0
             n += 1
             if c is None:
                 continue
@@ -240,6 +245,7 @@ def baseline(spec, tru, n_samples: int, rng: np.random.Generator) -> dict:
     return {
         "samples": n,
         "seconds_per_vehicle_frame": secs / n,
+        "cpu_seconds_per_vehicle_frame": cpu / n,
         "pos_rmse_m": float(np.sqrt(np.mean(ep**2))),
         "yaw_rmse_deg": float(np.sqrt(np.mean(np.minimum(ey, 180 - ey) ** 2))),
         "yaw_flips": int((ey > 90).sum()),
@@ -313,6 +319,7 @@ def main() -> int:
         res["baseline"] = baseline(spec, tru, args.baseline_samples, rng)
         if res["baseline"]:
             res["fitter_speedup_vs_paper"] = res["baseline"]["seconds_per_vehicle_frame"] / max(res["fitter_s_per_box"], 1e-12)
+            res["fitter_cpu_speedup_vs_paper"] = res["baseline"]["cpu_seconds_per_vehicle_frame"] / max(res["fitter_cpu_s_per_box"], 1e-12)
         results[f"{sc}-s{seed}" if len(args.seed) > 1 else sc] = res
         print_result(sc, spec_path, res)
     if len(results) > 1:
@@ -353,24 +360,29 @@ def print_result(sc: str, spec_path: Path, r: dict) -> None:
     row("extract CPU ms / frame", r["extract_cpu_ms_per_frame"])
     row("fitter ms / frame (wall)", r["fitter_ms_per_frame"])
     row("fitter ms / vehicle-frame", 1e3 * r["fitter_s_per_box"], 1e3 * b["seconds_per_vehicle_frame"] if b else "")
-    row("fitter CPU ms / veh-frame", 1e3 * r["fitter_cpu_s_per_box"])
+    row("fitter CPU ms / veh-frame", 1e3 * r["fitter_cpu_s_per_box"], 1e3 * b["cpu_seconds_per_vehicle_frame"] if b else "")
     if "fitter_speedup_vs_paper" in r:
+        # wall: the fitter inside the run, waiting for a core beside the decoding and detection threads,
+        # against the paper's search timed in a pass of its own; CPU: each one's own work (one thread each)
         row("fitter speed-up vs paper", r["fitter_speedup_vs_paper"], target=">=50")
+        row("  the same in CPU time", r["fitter_cpu_speedup_vs_paper"], target=">=50")
 
 
 def print_summary(results: dict) -> None:
     """One line per capture and the mean / worst over all of them."""
     keys = [("recall", "recall", min), ("precision", "precision", min), ("pos_rmse_m", "C RMSE m", max),
             ("yaw_rmse_deg", "yaw RMSE deg", max), ("length_err_m", "length err m", max), ("width_err_m", "width err m", max),
-            ("id_switches", "id sw", max), ("yaw_flips", "flips", max), ("shadow_dir_err_deg", "shadow deg", np.nanmax)]  # fmt: skip
+            ("id_switches", "id sw", max), ("yaw_flips", "flips", max), ("shadow_dir_err_deg", "shadow deg", np.nanmax),
+            ("fitter_speedup_vs_paper", "x paper", np.nanmin), ("fitter_cpu_speedup_vs_paper", "x paper CPU", np.nanmin)]  # fmt: skip
+    nan = float("nan")
     print(f"\n== summary over {len(results)} captures")
     print(f"{'capture':16s}" + "".join(f"{name:>14s}" for _, name, _ in keys))
     for cap, r in results.items():
-        print(f"{cap:16s}" + "".join(f"{r[k]:14.3f}" if isinstance(r[k], float) else f"{r[k]:14d}" for k, _, _ in keys))
+        print(f"{cap:16s}" + "".join(f"{r.get(k, nan):14.3f}" if isinstance(r.get(k, nan), float) else f"{r[k]:14d}" for k, _, _ in keys))
     for label, agg in (("mean", np.nanmean), ("worst", None)):
         vals = []
         for k, _, worst in keys:
-            col = np.array([float(r[k]) for r in results.values()])
+            col = np.array([float(r.get(k, nan)) for r in results.values()])
             vals.append(agg(col) if agg is not None else worst(col))
         print(f"{label:16s}" + "".join(f"{v:14.3f}" for v in vals))
 
