@@ -1392,7 +1392,11 @@ def body_from_coverage(
             map's edge than the rim there (median over the central half of the body)
             plus this: past plain ground and the edge's blur begins the body, and a
             stronger step further in is its own (the dark band of a side window inside
-            a light body's rim). The ends stay free: ground the rim test misses there
+            a light body's rim). It is looked for that deep even where that is more
+            than ``search_px`` (a 4K plate's masks grow further), and where the rim is
+            at least a pixel deep (the masks grew over ground there) no further than
+            this outside the map's edge, where only what lies beside the body can step
+            (a lane line). The ends stay free: ground the rim test misses there
             (the masks grow furthest along the motion) would hold them out. None:
             anywhere within ``search_px`` on every side.
         stood: the body stood over the map's frames. No motion told its masks from a
@@ -1508,7 +1512,12 @@ def body_from_coverage(
             depth = _side_rim_depths(aligned >= 0.5, _resampled(rim, mapx, mapy), 2) * step
             deep = [None if inward[2 + i] else float(depth[i]) + edge_blur_px for i in range(2)]
         x0, x1 = _edge_near(xs, px, x0, search_px, inward[0], +1), _edge_near(xs, px, x1, search_px, inward[1], -1)
-        y0, y1 = _edge_near(ys, py, y0, search_px, inward[2], +1, deep[0]), _edge_near(ys, py, y1, search_px, inward[3], -1, deep[1])
+        # past a side's plain-ground rim the body begins: its edge is looked for that deep even beyond
+        # search_px, and where that rim is ground the masks grew over, not beyond the map's edge
+        reach = [search_px if d is None else max(search_px, d) for d in deep]
+        out = [search_px if d is None or d - edge_blur_px < 1.0 else edge_blur_px for d in deep]
+        y0 = _edge_near(ys, py, y0, reach[0], inward[2], +1, deep[0], out[0])
+        y1 = _edge_near(ys, py, y1, reach[1], inward[3], -1, deep[1], out[1])
     if not (x1 > x0 and y1 > y0):
         return None
     xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
@@ -1738,7 +1747,8 @@ def _mirror_axis(
 
 
 def _edge_near(
-    t: np.ndarray, profile: np.ndarray, at: float, search: float, inward_only: bool = False, inside: int = 1, max_inward: float | None = None
+    t: np.ndarray, profile: np.ndarray, at: float, search: float, inward_only: bool = False, inside: int = 1, max_inward: float | None = None,
+    max_outward: float | None = None,
 ) -> float:
     """Position of the strongest step of ``profile`` within ``search`` of ``at`` (parabolic peak), else ``at``.
 
@@ -1750,7 +1760,8 @@ def _edge_near(
     ``inward_only``: search only on the body's side of ``at`` (``inside`` = +1: larger
     ``t``, -1: smaller), plus one pixel: used where a cast shadow was cut from that
     side, whose outer edge must not be taken for the body's. ``max_inward``: search
-    no further than that on the body's side of ``at`` (None: ``search``).
+    no further than that on the body's side of ``at`` (None: ``search``);
+    ``max_outward`` the same on the other side.
     """
     g = np.abs(np.gradient(cv2.GaussianBlur(profile.reshape(1, -1).astype(np.float32), (0, 0), 1.5).ravel()))
     near = np.abs(t - at) <= search
@@ -1758,6 +1769,8 @@ def _edge_near(
         near &= inside * (t - at) >= -1.0
     if max_inward is not None:
         near &= inside * (t - at) <= max_inward
+    if max_outward is not None:
+        near &= inside * (t - at) >= -max_outward
     sel = np.flatnonzero(near)
     if sel.size < 3:
         return at

@@ -696,6 +696,25 @@ def test_a_dark_side_window_inside_a_light_body_is_not_taken_for_its_side_where_
     assert body.offset_px[1] == pytest.approx(24.5, abs=0.5)
 
 
+def test_a_side_edge_is_found_past_a_rim_deeper_than_the_search_and_not_on_a_lane_line_beyond_the_map():
+    # a 4K plate: the masks of a moving van grew 9 px past both its sides over plain ground (the rim),
+    # more than the 7 px the edge is otherwise looked for, and a white lane line runs 2 px beyond the map
+    h, w = 80, 140
+    cover = np.zeros((h, w))
+    cover[11:53, 20:100] = 1.0  # the body is rows 20-43 (24 px), columns 20-99
+    img = np.full((h, w), 106.0, np.float32)
+    img[20:44, 20:100] = 70.0  # dark paint
+    img[26:38, 35:85] = 80.0  # its roof
+    img[55:58, :] = 168.0  # the lane line
+    img = cv2.GaussianBlur(img, (0, 0), 1.2)
+    rim = np.zeros((h, w), bool)
+    rim[11:20, 20:100] = True
+    rim[44:53, 20:100] = True
+    body = body_from_coverage(cover, 0.0, img, search_px=7.0, rim=rim, edge_blur_px=3.6)
+    assert body.width_px == pytest.approx(24.0, abs=1.0)
+    assert body.offset_px[1] == pytest.approx(31.5, abs=0.5)
+
+
 def test_a_standing_dark_car_does_not_outvote_a_moving_vehicle_on_the_sun():
     from types import SimpleNamespace
 
