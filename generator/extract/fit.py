@@ -1507,15 +1507,17 @@ def body_from_coverage(
         img = cv2.remap(np.asarray(image, dtype=np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         px = img[ysel].mean(axis=0)
         py = img[:, xsel].mean(axis=1)
-        deep = [None, None]
+        deep, reach, out = [None, None], [search_px, search_px], [search_px, search_px]
         if edge_blur_px is not None and rim is not None:
             depth = _side_rim_depths(aligned >= 0.5, _resampled(rim, mapx, mapy), 2) * step
-            deep = [None if inward[2 + i] else float(depth[i]) + edge_blur_px for i in range(2)]
+            for i in range(2):
+                if not inward[2 + i]:
+                    # past a side's plain-ground rim the body begins: its edge is looked for that deep even
+                    # beyond search_px, and where the masks grew over ground there, not beyond the map's edge
+                    deep[i] = float(depth[i]) + edge_blur_px
+                    reach[i] = max(search_px, deep[i])
+                    out[i] = edge_blur_px if depth[i] >= 1.0 else search_px
         x0, x1 = _edge_near(xs, px, x0, search_px, inward[0], +1), _edge_near(xs, px, x1, search_px, inward[1], -1)
-        # past a side's plain-ground rim the body begins: its edge is looked for that deep even beyond
-        # search_px, and where that rim is ground the masks grew over, not beyond the map's edge
-        reach = [search_px if d is None else max(search_px, d) for d in deep]
-        out = [search_px if d is None or d - edge_blur_px < 1.0 else edge_blur_px for d in deep]
         y0 = _edge_near(ys, py, y0, reach[0], inward[2], +1, deep[0], out[0])
         y1 = _edge_near(ys, py, y1, reach[1], inward[3], -1, deep[1], out[1])
     if not (x1 > x0 and y1 > y0):

@@ -438,7 +438,7 @@ def test_run_extract_writes_tracks_and_summary(tmp_path):
 def test_extract_summary_gives_the_capture_sun_on_the_ground(synth_capture_small, tmp_path):
     # the mcity capture: a truck and a car in the sun. extract.json tells where their shadows lie, on the
     # ground (X east, Y north); the renderer's own sun is in the truth's metadata. A plate direction read
-    # with v up, or the vote's sign turned, is 30 to 180 degrees off
+    # with v up is about 48 degrees off here, the vote's sign turned 180
     import json
 
     from truebox.generator.extract.pipeline import run_extract
