@@ -369,32 +369,55 @@ def _assemble(
     )
 
 
-def _axis_from_motion(rows: list[list], templated: np.ndarray, half_window: int = 5, min_turn_deg: float = 0.5) -> float | None:
+def _axis_from_motion(
+    rows: list[list], templated: np.ndarray, min_chords: int = 5, min_turn_deg: float = 0.5, max_slip_deg: float = 0.3,
+    max_span: int = 300,
+) -> float | None:
     """The body axis relative to the template frame, from the direction of motion on straight stretches.
 
     A point of a rigid body driving straight moves along the body axis, so the
-    angle between the template centre's displacement over a few frames and the
-    template's axis is the template's tilt on the body (the median over every
-    straight stretch where the vehicle moved at least a fifth of its width).
-    Returns None when the track never drove straight far enough (e.g. it stood).
+    angle between the template centre's displacement and the template's axis is
+    the template's tilt on the body: the median over chords of the track, each
+    from a row to the first later row at least a quarter of the body's length
+    (and a fifth of its width) away, so that the chord's direction is precise to
+    a fraction of a degree however slowly the vehicle creeps.
+
+    On a curve the centre does not move along the axis: it slips by about its
+    distance to the rear axle times the curvature. A chord counts only where its
+    template turned by at most ``min_turn_deg`` and the slip that turn allows
+    (half the body's length times the turn over the distance) stays under
+    ``max_slip_deg``. A chord spans at most ``max_span`` rows (10 s at 30 fps; over
+    longer it would hardly stay straight). Returns None when fewer than ``min_chords`` chords count
+    (a vehicle that stood, crept less than a quarter of its length, or kept
+    turning): the image then gives the axis.
     """
     idx = np.flatnonzero(templated)
-    if idx.size < 2 * half_window + 1:
+    if idx.size < 2 * min_chords:
         return None
     c = np.array([rows[i][2] for i in idx], dtype=np.float64)
-    a = np.array([rows[i][3] for i in idx], dtype=np.float64)
-    frames = np.array([rows[i][0] for i in idx])
+    a = np.unwrap(np.array([rows[i][3] for i in idx], dtype=np.float64))
+    length = float(np.median([rows[i][4] for i in idx]))
     width = float(np.median([rows[i][5] for i in idx]))
-    k = half_window
-    d = c[2 * k :] - c[: -2 * k]
-    gap = frames[2 * k :] - frames[: -2 * k]
-    turn = np.abs(a[2 * k :] - a[: -2 * k])
-    moved = np.linalg.norm(d, axis=1)
-    ok = (moved >= 0.2 * width) & (turn <= np.deg2rad(min_turn_deg)) & (gap == 2 * k)
-    if ok.sum() < 5:
+    baseline = max(0.25 * length, 0.2 * width, 1.0)
+    # each chord ends at the first later row a baseline away
+    ends = np.full(idx.size, -1)
+    for i in range(idx.size - 1):
+        far = np.flatnonzero(np.hypot(*(c[i + 1 : i + 1 + max_span] - c[i]).T) >= baseline)
+        if far.size:
+            ends[i] = i + 1 + far[0]
+    i = np.flatnonzero(ends >= 0)
+    if i.size < min_chords:
+        return None
+    j = ends[i]
+    d = c[j] - c[i]
+    moved = np.hypot(d[:, 0], d[:, 1])
+    turn = np.abs(a[j] - a[i])
+    slip = turn * 0.5 * length / moved
+    ok = (turn <= np.deg2rad(min_turn_deg)) & (slip <= np.deg2rad(max_slip_deg))
+    if ok.sum() < min_chords:
         return None
     heading = np.arctan2(d[ok, 1], d[ok, 0])
-    diff = heading - a[k:-k][ok]
+    diff = heading - 0.5 * (a[i][ok] + a[j][ok])
     axial = np.angle(np.exp(2j * diff)) / 2.0  # driving backwards is the same axis
     return float(np.median(axial))
 

@@ -514,6 +514,40 @@ def test_warmup_rows_take_the_first_confident_motion():
     np.testing.assert_allclose(c, noisy_c)
 
 
+def _motion_rows(centres: np.ndarray, angles: np.ndarray, length_px: float = 120.0, width_px: float = 36.0) -> list[list]:
+    """Rows as track_frames stores them (frame, time, centre, template angle, length, width, score, ...)."""
+    return [[k, k / 30.0, c, float(a), length_px, width_px, 0.95, False, False, True] for k, (c, a) in enumerate(zip(centres, angles))]
+
+
+def test_a_creeping_vehicle_gives_its_axis_from_chords_a_quarter_of_its_length_long():
+    """0.6 px a frame: ten frames move it less than a fifth of its width, yet it crosses 30 px in 50."""
+    from truebox.generator.extract.pipeline import _axis_from_motion
+
+    rng = np.random.default_rng(3)
+    tilt = np.deg2rad(1.0)  # the template sits 1 deg off the body
+    n, heading = 120, 0.4
+    s = 0.6 * np.arange(n)
+    centres = np.stack([300 + s * np.cos(heading), 200 + s * np.sin(heading)], axis=1) + rng.normal(0, 0.05, (n, 2))
+    angles = heading - tilt + rng.normal(0, np.deg2rad(0.03), n)
+    axis = _axis_from_motion(_motion_rows(centres, angles), np.ones(n, bool))
+    assert axis is not None
+    assert abs(np.rad2deg(axis - tilt)) < 0.1
+
+
+def test_a_slow_vehicle_on_a_curve_gives_no_axis_from_its_motion():
+    """Its centre slips off the axis by its distance to the rear axle times the curvature (here 0.76 deg)."""
+    from truebox.generator.extract.pipeline import _axis_from_motion
+
+    n, radius, ahead = 120, 3000.0, 40.0  # px; the centre rides 40 px ahead of the rear axle
+    phi = 1.0 * np.arange(n) / radius  # the rear axle moves 1 px a frame round the circle
+    heading = phi + np.pi / 2
+    rear = np.stack([radius * np.cos(phi), radius * np.sin(phi)], axis=1) - [radius - 300.0, -200.0]
+    centres = rear + ahead * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    # ten frames turn it by 0.19 deg only, yet the centre moves 0.76 deg off the body's axis
+    assert np.rad2deg(10.0 / radius) < 0.5
+    assert _axis_from_motion(_motion_rows(centres, heading), np.ones(n, bool)) is None
+
+
 def _pieces(specs, n=20):
     """PlateTracks of rigid boxes moving along +u at 3 px a frame: specs = [(track_id, offset_along, offset_across, L, W, angle_extra)]."""
     from truebox.generator.extract.pipeline import PlateTracks
