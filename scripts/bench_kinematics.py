@@ -12,7 +12,7 @@ lateral velocity at R RMSE <= 0.05 m/s; standing vehicle speed std <= 0.03 m/s,
 yaw-rate std <= 0.003 rad/s; GPS offset within one sample, drift and noise
 within 10 %.
 
-    .venv/bin/python scripts/bench_kinematics.py [--seeds 2] [--quick] [--from-extract]
+    .venv/bin/python scripts/bench_kinematics.py [--seeds 2] [--from-extract] [--captures DIR ...]
 """
 
 from __future__ import annotations
@@ -274,6 +274,43 @@ def bench_from_extract(args, rng: np.random.Generator) -> None:
             print(f"{name:30s} {rmse(e['speed']):8.4f} {rmse(e['yaw_rate']):8.4f} {rmse(e.get('v_lat_R', np.array([]))):8.4f} {np.isfinite(e['speed']).sum():6d}")
 
 
+def bench_captures(args) -> None:
+    """Every smoother on the tracks extracted from capture folders (as ``bench_accuracy.py`` renders them).
+
+    Each capture is extracted once into ``CAPTURE/extract_kinematics`` (kept for
+    later runs); per smoother the mean and the worst over the captures of each
+    error's RMSE (interior rows) are printed, the worst capture named.
+    """
+    import pyarrow.parquet as pq
+
+    from truebox.generator.extract.pipeline import run_extract
+    from truebox.generator.spec import load_spec
+
+    caps = [Path(c) for c in args.captures]
+    print(f"\n== On tracks extracted from {len(caps)} capture folder(s), matched to truth by nearest C; RMSE per capture ==")
+    per: dict[str, list[tuple[str, float, float, float]]] = {name: [] for name in SMOOTHERS}
+    for cap_dir in caps:
+        cap = cap_dir / "capture.json"
+        if not cap.is_file():
+            raise SystemExit(f"bench_kinematics: {cap} not found (expected a capture folder with capture.json and truth.parquet)")
+        tracks_path = cap_dir / "extract_kinematics" / "tracks.parquet"
+        spec = load_spec(cap)
+        if not tracks_path.is_file():
+            run_extract(spec, tracks_path.parent, progress=False)
+        ext = pq.read_table(tracks_path)
+        truth = pq.read_table(spec.truth)
+        refs = dict(spec.vehicles.reference_points)
+        ext_pose = _relabel(ext.select([T.FRAME, T.TIME_S, T.TRACK_ID, T.CLASS, T.X_M, T.Y_M, T.YAW_RAD]), truth)
+        for name, kspec in SMOOTHERS.items():
+            e = errors(add_kinematics(ext_pose, kspec, refs), truth, 0.5)
+            per[name].append((cap_dir.name, rmse(e["speed"]), rmse(e["yaw_rate"]), rmse(e.get("v_lat_R", np.array([])))))
+    print(f"{'smoother':30s} {'speed mean':>10s} {'worst':>8s} {'yawrate mean':>12s} {'worst':>8s} {'vlat_R mean':>11s}  worst yaw rate on")
+    for name, rows in per.items():
+        sp, yr, vl = (np.array([r[k] for r in rows]) for k in (1, 2, 3))
+        w = int(np.nanargmax(yr))
+        print(f"{name:30s} {np.nanmean(sp):10.4f} {np.nanmax(sp):8.4f} {np.nanmean(yr):12.4f} {np.nanmax(yr):8.4f} {np.nanmean(vl):11.4f}  {rows[w][0]}")
+
+
 def _relabel(ext: pa.Table, truth: pa.Table) -> pa.Table:
     """Give each extracted track the id of the truth track nearest to it on average (same frames)."""
     tkey = {}
@@ -379,6 +416,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--extract-gsd", type=float, default=0.08)
     p.add_argument("--extract-dir", default="", help="keep (and reuse) the rendered captures here")
     p.add_argument("--extract-scenarios", default="mcity,random")
+    p.add_argument("--captures", nargs="*", default=[], help="also score on tracks extracted from these capture folders "
+                   "(capture.json + truth.parquet, e.g. /tmp/truebox-bench/* as bench_accuracy.py renders them)")
     p.add_argument("--realdata", default="/work/shared/realdata/vci-dut", help="VCI-DUT folder ('' to skip)")
     p.add_argument("--report-dir", default="", help="also write a report of the first real clip here")
     args = p.parse_args(argv)
@@ -391,6 +430,8 @@ def main(argv: list[str] | None = None) -> int:
         bench_realdata(args)
     if args.from_extract:
         bench_from_extract(args, rng)
+    if args.captures:
+        bench_captures(args)
     print(f"\nrts meets every kinematics target and GPS recovery is within bounds: {'yes' if ok else 'no'}   ({time.perf_counter() - t0:.1f} s)")
     return 0
 

@@ -387,18 +387,31 @@ class RtsSmoother:
     scale with ``|u| + 0.2 m/s``, so both freeze at standstill. Measurement
     noise (``position_noise_m``, ``yaw_noise_rad``) is estimated per track from
     the data (`estimate_noise_std`) when not given, with a floor of 2 mm and
-    0.3 mrad. A measurement whose innovation is an outlier (squared
-    Mahalanobis distance above 16) has its noise inflated in proportion, so a
-    mis-fitted box bends the estimate little.
+    0.3 mrad. Samples far from a robust local quadratic (a box fitted on a
+    partial view, a wrong template) have their noise inflated before the
+    passes, so a mis-fitted box bends the estimate little while a turn, which
+    the quadratic follows, is kept. The causal filter, which cannot look
+    ahead, inflates instead the noise of a measurement whose innovation is an
+    outlier (squared Mahalanobis distance above 16), in proportion. Offline
+    that gate is not used: a sharp turn begun while the boxes lagged gives a
+    run of such innovations, and a filter that discounted them all would
+    explain the curving path by slip and turn the body the wrong way.
 
     With ``adapt`` the curvature and lateral noises are scaled per track by
     the factor in ``scales`` with the least leave-one-out error of the
     smoothed yaw (`_choose_scale`), so one setting serves a creeping car and a
-    sharp turn.
+    sharp turn. Where even the loosest of them leaves the smoothed yaw more
+    than ``consistency`` times the yaw noise (rms) from the measurements (a
+    model too stiff for the track), the looser ``escalation`` factors are
+    tried in turn until one does not.
 
     Args:
         causal: forward filter only (online estimate at each time): the noise
             is then estimated on the first 2 s and the scale is not adapted.
+        scales: the noise scales scored by leave-one-out error.
+        escalation: looser scales, tried in order while the chosen one leaves
+            the smoothed yaw more than ``consistency`` yaw-noise std (rms) from
+            the measurements.
     """
 
     def __init__(
@@ -413,6 +426,8 @@ class RtsSmoother:
         causal: bool = False,
         adapt: bool = True,
         scales: tuple[float, ...] = (0.3, 1.0, 3.0),
+        escalation: tuple[float, ...] = (10.0, 30.0, 100.0),
+        consistency: float = 3.0,
     ):
         self.position_noise_m = position_noise_m
         self.yaw_noise_rad = yaw_noise_rad
@@ -424,7 +439,10 @@ class RtsSmoother:
         self.causal = causal
         self.adapt = adapt
         self.scales = tuple(scales)
+        self.escalation = tuple(escalation)
+        self.consistency = float(consistency)
         self.last_scale = 1.0
+        self._gate = True  # the forward pass's outlier gate (see smooth)
         self._prefit = None  # (key of the grid, pose pre-fit) reused across noise scales
 
     @staticmethod
@@ -509,7 +527,7 @@ class RtsSmoother:
             Si, logdet = _inv_sym3(P[:3, :3] + Rk)
             r = z[k] - s[:3]
             d2 = float(r @ Si @ r)
-            if d2 > _GATE:
+            if self._gate and d2 > _GATE:
                 # An outlier (a mis-fitted box): inflate its noise instead of following it.
                 Si, logdet = _inv_sym3(P[:3, :3] + Rk * (d2 / _GATE))
                 d2 = float(r @ Si @ r)
@@ -563,8 +581,8 @@ class RtsSmoother:
                 var_psi[k] = Ps[_PSI, _PSI]
         return xs, var_psi
 
-    def _choose_scale(self, t, z, R, s0, P0) -> float:
-        """Process-noise scale with the least leave-one-out error of the smoothed yaw.
+    def _choose_scale(self, t, z, R, s0, P0, escalate: bool = True) -> tuple[float, bool]:
+        """Process-noise scale with the least leave-one-out error of the smoothed yaw (loosened where it stays inconsistent).
 
         For a linear smoother the leave-one-out residual of a sample is its
         smoothed residual over ``1 - leverage``, the leverage of the yaw being
@@ -578,15 +596,28 @@ class RtsSmoother:
         step = max(1, int(round(0.1 / float(np.median(np.diff(t))))))
         td, zd, Rd = t[::step], z[::step], R[::step]
         keep = Rd[:, 2, 2] <= Rd[:, 2, 2].min() * 1.0001  # outliers do not score
-        best, best_score = 1.0, np.inf
-        for m in self.scales:
+
+        def score(m: float) -> tuple[float, float]:
+            """Leave-one-out mean square and plain rms of the yaw residuals at scale ``m``."""
             _, (xf, Pf, xp, Pp, Fs) = self._forward(td, zd, Rd, self._process_noise(td, zd, m), s0, P0, True)
             xs, var = self._backward(xf, Pf, xp, Pp, Fs, with_cov=True)
             lev = np.clip(var / Rd[:, 2, 2], 0.0, 0.99)
-            score = float(np.mean((((zd[:, 2] - xs[:, _PSI]) / (1.0 - lev)) ** 2)[keep]))
-            if score < best_score:
-                best, best_score = m, score
-        return best
+            res = (zd[:, 2] - xs[:, _PSI])[keep]
+            return float(np.mean((res / (1.0 - lev[keep])) ** 2)), float(np.sqrt(np.mean(res**2)))
+
+        scores = {m: score(m) for m in self.scales}
+        best = min(scores, key=lambda m: scores[m][0])
+        if not np.isfinite(scores[best][0]):
+            return 1.0, True
+        # A model too stiff for the track (a sharp turn begun in a second) leaves residuals far
+        # beyond the measurement noise, however it is scored: loosen it until they are not.
+        limit = self.consistency * float(np.sqrt(Rd[keep, 2, 2].min()))
+        for m in self.escalation if escalate else ():
+            if scores[best][1] <= limit:
+                break
+            scores[m] = score(m)
+            best = m
+        return best, scores[best][1] <= limit
 
     def smooth(self, time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray) -> SmoothedPose:
         """Smooth one track. Inputs ``(n,)``; ``yaw_rad`` unwrapped. Returns a `SmoothedPose`."""
@@ -614,19 +645,32 @@ class RtsSmoother:
             bad = _outliers(t, z, np.array([r_pos, r_pos, r_yaw]))
             R[bad[:, 0] | bad[:, 1], :2, :2] *= 1e4
             R[bad[:, 2], 2, 2] *= 1e4
-        s0, P0 = self._initial(t, z, r_pos, r_yaw)
-        if not self.causal and n >= 20:
+        start = self._initial(t, z, r_pos, r_yaw)
+
+        def first_state() -> tuple[np.ndarray, np.ndarray]:
+            if self.causal or n < 20:
+                return start
             # Start from a smoothed first state (one pass on a ~20 Hz grid): the
             # curvature and no-slip point are poorly known from the first samples
             # alone, and a confident filter would carry that start-up error.
             step = max(1, int(round(0.05 / float(np.median(np.diff(t))))))
             td, zd = t[::step], z[::step]
-            _, hist = self._forward(td, zd, R[::step], self._process_noise(td, zd, 1.0), s0, P0, True)
-            s0 = self._backward(*hist)[0][0]
-            P0 = P0 * 0.25
+            _, hist = self._forward(td, zd, R[::step], self._process_noise(td, zd, 1.0), *start, True)
+            return self._backward(*hist)[0][0], start[1] * 0.25
+
+        self._gate = True
+        s0, P0 = first_state()
         scale = 1.0
         if self.adapt and n >= 20 and not self.causal:
-            scale = self._choose_scale(t, z, R, s0, P0)
+            scale, consistent = self._choose_scale(t, z, R, s0, P0, escalate=False)
+            if not consistent:
+                # Far from the measurements even at the loosest scale: the outlier gate has taken a
+                # run of them (a sharp turn begun while the boxes lagged) for outliers, and the path
+                # was explained by slip. Without the gate (the outliers found beforehand stay out)
+                # the turn is followed; looser scales are tried only then.
+                self._gate = False
+                s0, P0 = first_state()
+                scale, _ = self._choose_scale(t, z, R, s0, P0)
         self.last_scale = scale
         _, (xf, Pf, xp, Pp, Fs) = self._forward(t, z, R, self._process_noise(t, z, scale), s0, P0, True)
         xs = xf if self.causal else self._backward(xf, Pf, xp, Pp, Fs)[0]

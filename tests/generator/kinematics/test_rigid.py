@@ -262,3 +262,28 @@ def test_noise_estimate_from_third_differences() -> None:
     t = np.arange(0, 20, 1 / 30)
     signal = 3.0 * np.sin(0.4 * t) + 0.5 * t
     assert estimate_noise_std(t, signal + rng.normal(0, 0.03, t.size)) == pytest.approx(0.03, rel=0.1)
+
+
+@pytest.mark.parametrize("rate, ramp_s, held", [(-1.2, 0.3, 10), (-0.9, 0.1, 8)])
+def test_rts_follows_a_sharp_turn_begun_while_the_box_lagged(rate: float, ramp_s: float, held: int) -> None:
+    """A car turns into a side street at 6.9 m/s; its box kept the old angle for a third of a second.
+
+    Every measurement of the turn is far from what a stiff model predicts: a
+    smoother that took them for outliers would explain the curving path by
+    slip and turn the body the wrong way.
+    """
+    from truebox.generator.kinematics import RtsSmoother
+
+    t = np.arange(90) / 30.0
+    om = rate * np.clip((t - t[47]) / ramp_s, 0.0, 1.0)
+    psi = np.r_[0.0, np.cumsum(om[1:]) / 30.0]
+    x, y = np.r_[0.0, np.cumsum(6.9 * np.cos(psi[1:])) / 30.0], np.r_[0.0, np.cumsum(6.9 * np.sin(psi[1:])) / 30.0]
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        meas = psi + rng.normal(0, 0.004, t.size)
+        meas[47 : 47 + held] = psi[47] + rng.normal(0, 0.004, held)  # the lag
+        sm = RtsSmoother().smooth(t, x + rng.normal(0, 0.007, t.size), y + rng.normal(0, 0.007, t.size), meas)
+        err = np.sqrt(np.mean((sm.yaw_rad - psi) ** 2))
+        assert err < np.sqrt(np.mean((meas - psi) ** 2)), seed  # never worse than the boxes themselves
+        assert np.rad2deg(err) < 1.5, seed
+        assert np.all(sm.yaw_rate_radps[70:] < 0.5 * rate), seed  # turning the right way, at about its rate
