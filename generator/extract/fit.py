@@ -549,8 +549,8 @@ class OrientedBoxFitter:
                 # align again at the predicted heading (the track's last turn rate), and trust it only where
                 # the motion allows
                 a0 = float(_angle_of(f0))
-                res = self._align(gray, atpl, c0, a0, valid_mask, fix_angle=True)
-                if res is None or res[2] < self.min_score or res[3] < self.min_inliers or not self._agrees(res[0], res[1], c0, a0, tpl):
+                res = self._held_angle_align(gray, atpl, tpl, c0, a0, valid_mask)
+                if res is None:
                     lost.append((c0, f0, tpl.coarse.length_px, tpl.coarse.width_px))
                     continue
                 c, a, score, inliers, truncated = res
@@ -743,6 +743,35 @@ class OrientedBoxFitter:
         inliers = float(inl.mean() * ok.mean())
         truncated = bool(ok.mean() < 0.999)
         return c, a, max(0.0, min(1.0, ncc)), inliers, truncated
+
+    def _held_angle_align(self, gray, atpl: _Template, tpl: _Template, c0, a0: float, valid_mask, steps: int = 4):
+        """Align at held angles within ``hidden_max_turn_deg`` of the predicted ``a0``; the best NCC (or None).
+
+        For a vehicle partly mismatched (hidden, or on stripes) whose free
+        alignment slid away: the translation is aligned at ``2 * steps + 1``
+        angles across the turn the motion allows, and the angle of the best
+        score is refined by a parabola through its neighbours and aligned
+        again. At a prediction alone the angle would lag a vehicle that
+        begins to turn while its template is mismatched (the track's turn
+        rate is still that of its straight run).
+        """
+        span = np.deg2rad(self.hidden_max_turn_deg) * (1.0 - 1e-6)  # the ends inside the gate despite rounding
+        turns = np.linspace(-span, span, 2 * steps + 1)
+        def usable(r) -> bool:
+            return r is not None and r[2] >= self.min_score and r[3] >= self.min_inliers and self._agrees(r[0], r[1], c0, a0, tpl)
+
+        fits = [self._align(gray, atpl, c0, a0 + t, valid_mask, fix_angle=True) for t in turns]
+        scores = np.array([r[2] if usable(r) else -np.inf for r in fits])
+        i = int(np.argmax(scores))
+        if not np.isfinite(scores[i]):
+            return None
+        best = fits[i]
+        if 0 < i < turns.size - 1 and np.all(np.isfinite(scores[i - 1 : i + 2])):
+            t = turns[i] + _peak_offset(*scores[i - 1 : i + 2]) * (turns[1] - turns[0])
+            refined = self._align(gray, atpl, best[0], a0 + t, valid_mask, fix_angle=True)
+            if usable(refined) and refined[2] >= best[2]:
+                best = refined
+        return best
 
     def _body_view(self, tpl: _Template, angle: float) -> _Template:
         """The template to align at plate angle ``angle``: itself, or without its cast shadow once the vehicle turned.

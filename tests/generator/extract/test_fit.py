@@ -257,6 +257,43 @@ def test_alignment_at_a_fixed_heading_moves_only_the_centre():
     assert abs(np.rad2deg(free[1] - a_true)) < 0.1  # while the free alignment turns back to the true heading
 
 
+def test_a_vehicle_that_began_to_turn_while_mismatched_is_aligned_at_its_turn_not_at_the_prediction():
+    """The fall-back for a partly mismatched vehicle searches the turn the motion allows."""
+    rng = np.random.default_rng(5)
+    H, W = 120, 200
+    plate = textured(rng, H, W)
+    body = textured(rng, H, W, amp=40, base=200)
+    c_true, a_pred = np.array([100.0, 60.0]), np.deg2rad(12.0)
+
+    def frame(c, a):
+        m = rect_mask(H, W, c, a, 60.0, 26.0)
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
+        tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        return np.clip(m * tex + (1 - m) * plate, 0, 255).astype(np.uint8)
+
+    from truebox.generator.extract.fit import _Template, BodyGeometry, to_gray
+
+    fitter = OrientedBoxFitter()
+    chip_w, chip_h = 81, 41
+    probe = _Template(np.zeros((chip_h, chip_w), np.float32), np.ones((chip_h, chip_w), bool), BodyGeometry(np.zeros(2), 0.0, 60, 26, 0), ())
+    chip = cv2.warpAffine(to_gray(frame(c_true, a_pred)), probe.affine(c_true, a_pred), (chip_w, chip_h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    body_mask = rect_mask(chip_h, chip_w, np.array([(chip_w - 1) / 2, (chip_h - 1) / 2]), 0.0, 58.0, 24.0) >= 0.5  # the body alone
+    tpl = _Template(chip, body_mask, BodyGeometry(np.zeros(2), 0.0, 60, 26, 0), (2.0, 0.0))
+    fitter.fit(frame(c_true, a_pred), one_blob(rect_mask(H, W, c_true, a_pred, 60, 26) >= 0.5, 0))  # sets up the canvas
+    # it has turned by 2 deg since, and bright stripes cross its rear half
+    a_true = a_pred + np.deg2rad(2.0)
+    img = to_gray(frame(c_true, a_true)).copy()
+    img[:, 70:100][:, ::6] = 250
+    res = fitter._held_angle_align(img, tpl, tpl, c_true, a_pred, None)
+    assert res is not None
+    assert abs(np.rad2deg(res[1] - a_true)) < 0.15  # its turn, not the predicted heading 2 deg behind
+    assert np.linalg.norm(res[0] - c_true) < 0.3
+    # a turn beyond what the motion allows is not followed
+    far = fitter._held_angle_align(to_gray(frame(c_true, a_pred + np.deg2rad(8.0))), tpl, tpl, c_true, a_pred, None)
+    assert far is None or abs(np.rad2deg(far[1] - a_pred)) <= fitter.hidden_max_turn_deg + 1e-9
+
+
 def test_deviant_fills_a_standing_body_the_masks_missed_but_not_the_ground():
     from truebox.generator.extract.fit import _deviant
 
