@@ -744,7 +744,7 @@ class OrientedBoxFitter:
         truncated = bool(ok.mean() < 0.999)
         return c, a, max(0.0, min(1.0, ncc)), inliers, truncated
 
-    def _held_angle_align(self, gray, atpl: _Template, tpl: _Template, c0, a0: float, valid_mask, steps: int = 4):
+    def _held_angle_align(self, gray, atpl: _Template, tpl: _Template, c0, a0: float, valid_mask, steps: int = 2):
         """Align at held angles within ``hidden_max_turn_deg`` of the predicted ``a0``; the best NCC (or None).
 
         For a vehicle partly mismatched (hidden, or on stripes) whose free
