@@ -278,7 +278,7 @@ def bench_captures(args) -> None:
     """Every smoother on the tracks extracted from capture folders (as ``bench_accuracy.py`` renders them).
 
     Each capture is extracted once into ``CAPTURE/extract_kinematics`` (kept for
-    later runs); per smoother the mean and the worst over the captures of each
+    later runs: delete it to extract again after the extraction changed); per smoother the mean and the worst over the captures of each
     error's RMSE (interior rows) are printed, the worst capture named.
     """
     import pyarrow.parquet as pq

@@ -546,8 +546,8 @@ class OrientedBoxFitter:
                 continue  # the vehicle has gone and the alignment sits on the plate
             if inliers < self.occluded_inliers and not self._agrees(c, a, c0, float(_angle_of(f0)), tpl):
                 # a partly hidden vehicle, or one on striped ground, may slide or turn along what pulls it:
-                # align again at the predicted heading (the track's last turn rate), and trust it only where
-                # the motion allows
+                # align again at held headings within the turn the motion allows of the predicted one
+                # (the track's last turn rate), and trust it only where the motion allows
                 a0 = float(_angle_of(f0))
                 res = self._held_angle_align(gray, atpl, tpl, c0, a0, valid_mask)
                 if res is None:
@@ -757,6 +757,7 @@ class OrientedBoxFitter:
         """
         span = np.deg2rad(self.hidden_max_turn_deg) * (1.0 - 1e-6)  # the ends inside the gate despite rounding
         turns = np.linspace(-span, span, 2 * steps + 1)
+
         def usable(r) -> bool:
             return r is not None and r[2] >= self.min_score and r[3] >= self.min_inliers and self._agrees(r[0], r[1], c0, a0, tpl)
 

@@ -386,10 +386,10 @@ def _axis_from_motion(
     distance to the rear axle times the curvature. A chord counts only where its
     template turned by at most ``min_turn_deg`` and the slip that turn allows
     (half the body's length times the turn over the distance) stays under
-    ``max_slip_deg``. A chord spans at most ``max_span`` rows (10 s at 30 fps; over
-    longer it would hardly stay straight). Returns None when fewer than ``min_chords`` chords count
-    (a vehicle that stood, crept less than a quarter of its length, or kept
-    turning): the image then gives the axis.
+    ``max_slip_deg``. A chord spans at most ``max_span`` rows (10 s at 30 fps;
+    over longer it would hardly stay straight). Returns None when fewer than
+    ``min_chords`` chords count (a vehicle that stood, crept less than a quarter
+    of its length, or kept turning): the image then gives the axis.
     """
     idx = np.flatnonzero(templated)
     if idx.size < 2 * min_chords:

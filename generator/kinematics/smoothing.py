@@ -390,20 +390,20 @@ class RtsSmoother:
     0.3 mrad. Samples far from a robust local quadratic (a box fitted on a
     partial view, a wrong template) have their noise inflated before the
     passes, so a mis-fitted box bends the estimate little while a turn, which
-    the quadratic follows, is kept. The causal filter, which cannot look
-    ahead, inflates instead the noise of a measurement whose innovation is an
-    outlier (squared Mahalanobis distance above 16), in proportion. Offline
-    that gate is not used: a sharp turn begun while the boxes lagged gives a
-    run of such innovations, and a filter that discounted them all would
-    explain the curving path by slip and turn the body the wrong way.
+    the quadratic follows, is kept. A measurement whose innovation is an
+    outlier (squared Mahalanobis distance above 16) has its noise inflated in
+    proportion too.
 
     With ``adapt`` the curvature and lateral noises are scaled per track by
     the factor in ``scales`` with the least leave-one-out error of the
     smoothed yaw (`_choose_scale`), so one setting serves a creeping car and a
-    sharp turn. Where even the loosest of them leaves the smoothed yaw more
-    than ``consistency`` times the yaw noise (rms) from the measurements (a
-    model too stiff for the track), the looser ``escalation`` factors are
-    tried in turn until one does not.
+    sharp turn. Where the chosen one leaves the smoothed yaw more than
+    ``consistency`` times the yaw noise (rms) from the measurements, the track
+    is smoothed again without the innovation gate: a sharp turn begun while
+    the boxes lagged gives a run of outlying innovations, and a filter that
+    discounted them all would explain the curving path by slip and turn the
+    body the wrong way. While it stays that far, the looser ``escalation``
+    factors are tried in turn.
 
     Args:
         causal: forward filter only (online estimate at each time): the noise

@@ -222,20 +222,28 @@ def test_cast_shadow_is_cut_only_on_the_sides_facing_away_from_the_sun():
     assert trimmed == (False, False, False, False) and np.array_equal(kept, cov)
 
 
-def test_alignment_at_a_fixed_heading_moves_only_the_centre():
-    """The fall-back alignment for a vehicle the ground pulls aside: the heading stays, the shift is found."""
-    rng = np.random.default_rng(4)
-    H, W = 120, 200
+def _textured_car_scene(rng: np.random.Generator, H: int = 120, W: int = 200):
+    """``frame(c, a) -> (image, mask)``: a textured 60 x 26 px body at pose (c, a) on a textured plate."""
     plate = textured(rng, H, W)
     body = textured(rng, H, W, amp=40, base=200)
-    c_true, a_true = np.array([100.0, 60.0]), np.deg2rad(12.0)
 
-    def frame(c):
-        m = rect_mask(H, W, c, a_true, 60.0, 26.0)
-        R = np.array([[np.cos(a_true), -np.sin(a_true)], [np.sin(a_true), np.cos(a_true)]])
+    def frame(c, a):
+        m = rect_mask(H, W, c, a, 60.0, 26.0)
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
         A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
         tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         return np.clip(m * tex + (1 - m) * plate, 0, 255).astype(np.uint8), m >= 0.5
+
+    return frame
+
+
+def test_alignment_at_a_fixed_heading_moves_only_the_centre():
+    """The fall-back alignment for a vehicle the ground pulls aside: the heading stays, the shift is found."""
+    scene = _textured_car_scene(np.random.default_rng(4))
+    c_true, a_true = np.array([100.0, 60.0]), np.deg2rad(12.0)
+
+    def frame(c):
+        return scene(c, a_true)
 
     fitter = OrientedBoxFitter()
     img0, m0 = frame(c_true)
@@ -259,18 +267,12 @@ def test_alignment_at_a_fixed_heading_moves_only_the_centre():
 
 def test_a_vehicle_that_began_to_turn_while_mismatched_is_aligned_at_its_turn_not_at_the_prediction():
     """The fall-back for a partly mismatched vehicle searches the turn the motion allows."""
-    rng = np.random.default_rng(5)
     H, W = 120, 200
-    plate = textured(rng, H, W)
-    body = textured(rng, H, W, amp=40, base=200)
+    scene = _textured_car_scene(np.random.default_rng(5), H, W)
     c_true, a_pred = np.array([100.0, 60.0]), np.deg2rad(12.0)
 
     def frame(c, a):
-        m = rect_mask(H, W, c, a, 60.0, 26.0)
-        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-        A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
-        tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        return np.clip(m * tex + (1 - m) * plate, 0, 255).astype(np.uint8)
+        return scene(c, a)[0]
 
     from truebox.generator.extract.fit import _Template, BodyGeometry, to_gray
 
