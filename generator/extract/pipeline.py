@@ -347,6 +347,8 @@ def _assemble(
             cols["occ"].append(r[8])
             cols["id"].append(new_id)
             cols["front"].append(store.front_known.get(tid, False))
+        k = len(rows)
+        cols["center"][-k:] = list(_join_truncated_runs(times, np.array(cols["center"][-k:]), templated, np.array([r[7] for r in rows], bool)))
     n = len(cols["frame"])
     order = np.lexsort((np.asarray(cols["id"], dtype=np.int64), np.asarray(cols["frame"], dtype=np.int64))) if n else np.zeros(0, int)
 
@@ -420,6 +422,35 @@ def _axis_from_motion(
     diff = heading - 0.5 * (a[i][ok] + a[j][ok])
     axial = np.angle(np.exp(2j * diff)) / 2.0  # driving backwards is the same axis
     return float(np.median(axial))
+
+
+def _join_truncated_runs(t: np.ndarray, c: np.ndarray, templated: np.ndarray, truncated: np.ndarray, k: int = 5) -> np.ndarray:
+    """``c (n, 2)`` with each run of truncated rows that had no template shifted onto the aligned rows beside it.
+
+    Such a row's centre is anchored on the end of its blob's rectangle inside the
+    plate (`_anchor_truncated`), but the blob takes in the cast shadow, which may
+    lie ahead of or beside the body: the anchored centres are off by the same
+    amount all along the run (the shadow moves with the vehicle), and the track
+    jumps where the template takes over. The shift is the median difference,
+    over the run's ``k`` rows nearest to the aligned ones, between the line
+    through the ``k`` aligned rows next to the run (position over time) and
+    the anchored centres. A run with fewer than 3 aligned rows beside it stays.
+    """
+    c = np.array(c, dtype=np.float64, copy=True)
+    lone = truncated & ~templated
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], lone.astype(np.int8), [0]])))
+    for s, e in zip(edges[::2], edges[1::2]):
+        after = np.arange(e, min(e + k, len(c)))
+        after = after[: np.argmin(templated[after]) if not templated[after].all() else len(after)]
+        before = np.arange(max(s - k, 0), s)[::-1]
+        before = before[: np.argmin(templated[before]) if not templated[before].all() else len(before)]
+        side, near = (after, np.arange(e - 1, max(e - 1 - k, s - 1), -1)) if len(after) >= len(before) else (before, np.arange(s, min(s + k, e)))
+        if len(side) < 3:
+            continue
+        fit = [np.polyfit(t[side], c[side, j], 1) for j in range(2)]
+        line = np.stack([np.polyval(fit[j], t[near]) for j in range(2)], axis=1)
+        c[s:e] += np.median(line - c[near], axis=0)
+    return c
 
 
 def _anchor_truncated(c, a_rect, rect_len, rect_wid, a, length, plate_size) -> np.ndarray:

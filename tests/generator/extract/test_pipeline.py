@@ -548,6 +548,25 @@ def test_a_slow_vehicle_on_a_curve_gives_no_axis_from_its_motion():
     assert _axis_from_motion(_motion_rows(centres, heading), np.ones(n, bool)) is None
 
 
+def test_an_entering_vehicle_does_not_jump_where_its_template_takes_over():
+    """Its truncated first rows are anchored on a blob that took in the shadow ahead: they join the aligned rows."""
+    from truebox.generator.extract.pipeline import _join_truncated_runs
+
+    t = np.arange(40) / 30.0
+    true = np.stack([100.0 + 240.0 * t, 200.0 - 12.0 * t], axis=1)  # 8 px a frame
+    truncated = np.arange(40) < 15
+    templated = ~truncated
+    measured = true + np.where(truncated[:, None], [46.0, 3.0], 0.0)  # anchored 46 px ahead, 3 px aside
+    joined = _join_truncated_runs(t, measured, templated, truncated)
+    np.testing.assert_allclose(joined, true, atol=1e-6)
+    # a vehicle leaving: the run after the aligned rows
+    leaving = true + np.where(~truncated[::-1, None], 0.0, [-20.0, 0.0])
+    np.testing.assert_allclose(_join_truncated_runs(t, leaving, truncated[::-1] == 0, truncated[::-1]), true, atol=1e-6)
+    # with fewer than 3 aligned rows beside it, a run stays as anchored
+    few = np.arange(40) < 38
+    np.testing.assert_array_equal(_join_truncated_runs(t, measured, ~few, few), measured)
+
+
 def _pieces(specs, n=20):
     """PlateTracks of rigid boxes moving along +u at 3 px a frame: specs = [(track_id, offset_along, offset_across, L, W, angle_extra)]."""
     from truebox.generator.extract.pipeline import PlateTracks
