@@ -440,16 +440,16 @@ def _join_truncated_runs(t: np.ndarray, c: np.ndarray, templated: np.ndarray, tr
     lone = truncated & ~templated
     edges = np.flatnonzero(np.diff(np.concatenate([[0], lone.astype(np.int8), [0]])))
     for s, e in zip(edges[::2], edges[1::2]):
+        # the aligned rows that follow (or precede) the run without a break, up to k of them
         after = np.arange(e, min(e + k, len(c)))
-        after = after[: np.argmin(templated[after]) if not templated[after].all() else len(after)]
-        before = np.arange(max(s - k, 0), s)[::-1]
-        before = before[: np.argmin(templated[before]) if not templated[before].all() else len(before)]
+        after = after[: int(np.cumprod(templated[after]).sum())]
+        before = np.arange(s - 1, max(s - 1 - k, -1), -1)
+        before = before[: int(np.cumprod(templated[before]).sum())]
         side, near = (after, np.arange(e - 1, max(e - 1 - k, s - 1), -1)) if len(after) >= len(before) else (before, np.arange(s, min(s + k, e)))
         if len(side) < 3:
             continue
-        fit = [np.polyfit(t[side], c[side, j], 1) for j in range(2)]
-        line = np.stack([np.polyval(fit[j], t[near]) for j in range(2)], axis=1)
-        c[s:e] += np.median(line - c[near], axis=0)
+        slope, start = np.polyfit(t[side], c[side], 1)  # one line per coordinate
+        c[s:e] += np.median(slope * t[near, None] + start - c[near], axis=0)
     return c
 
 
