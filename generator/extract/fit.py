@@ -984,8 +984,14 @@ class OrientedBoxFitter:
         # over ground that slid under it the rim is known: the image's edge lies no further inside it than the edge's blur
         moved = self._moved(tpl)
         blur = max(1.5, 0.25 * self.edge_slack_px) if moved else None
+        motion = None
+        if moved:
+            # what held still while textured ground slid under it is body, what followed that ground is not
+            still = _holds_still(tpl.follow, tpl.fg_count, 2.0 * self.min_ground_std, margin=2.0)
+            motion = (still, _follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr))
         body = body_from_coverage(coverage, angle_rad, tpl.chip, search_px=max(4.0, 0.5 * self.edge_slack_px), shadow=shadow,
-                                  shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim, edge_blur_px=blur, stood=not moved)  # fmt: skip
+                                  shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim, edge_blur_px=blur, stood=not moved,
+                                  motion=motion)  # fmt: skip
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
@@ -1395,6 +1401,7 @@ def body_from_coverage(
     rim: np.ndarray | None = None,
     edge_blur_px: float | None = None,
     stood: bool = False,
+    motion: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -1434,6 +1441,15 @@ def body_from_coverage(
             shadow's excess from showing (nothing is cut): the edges' midpoint may lie
             far off the centre line, so the mirror line is searched within a quarter
             of the body's width of it (else within ``search_px``).
+        motion: ``(still, ground)``, ``(h, w)`` bool: the pixels that held still while
+            textured ground slid under them (body, :func:`_holds_still`) and those that
+            followed it (ground or cast shadow, :func:`_follows_ground`), for a body that
+            moved. Where the two meet along a side (:func:`_witnessed_edge`, within a
+            quarter of the body's extent, and at least twice ``search_px``, of the map's
+            edge), that is the side's edge, whatever the masks, the shadow and the image's
+            steps say, and the mirror line is not searched when both sides are witnessed.
+            Without ``shadow`` a side is taken only with its opposite side: the masks'
+            edge there may hold a shadow no map tells apart.
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1533,6 +1549,24 @@ def body_from_coverage(
     xsel = np.abs(xs - 0.5 * (xr[0] + xr[-1])) <= 0.25 * (xr[-1] - xr[0])
     x0, x1 = _crossings(xs, aligned[ysel].mean(axis=0))
     y0, y1 = _crossings(ys, aligned[:, xsel].mean(axis=1))
+    seen = [None, None, None, None]
+    if motion is not None:
+        # body (held still) against ground (followed it): d > 0 inside, d < 0 outside
+        d = np.asarray(motion[0], np.float32) - np.asarray(motion[1], np.float32)
+        d = cv2.remap(d, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        k = max(2, int(round(1.5 / step)))
+        # the masks may miss a quarter of the body on a side (paint like the road), or grow past it
+        reach_l, reach_w = max(2.0 * search_px, 0.25 * (x1 - x0)), max(2.0 * search_px, 0.25 * (y1 - y0))
+        xm0, ym0 = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+        seen = [_witnessed_edge(xs, d[ysel], xm0, x0 - reach_l, k), _witnessed_edge(xs, d[ysel], xm0, x1 + reach_l, k),
+                _witnessed_edge(ys, d[:, xsel].T, ym0, y0 - reach_w, k), _witnessed_edge(ys, d[:, xsel].T, ym0, y1 + reach_w, k)]  # fmt: skip
+        if shadow is None:
+            # no shadow map (none known yet, or the sun went round a turning body): the masks' edge on
+            # the other side may hold its shadow, and the mirror line cannot tell: a side's edge only with its opposite's
+            for a, b in ((0, 1), (2, 3)):
+                if seen[a] is None or seen[b] is None:
+                    seen[a] = seen[b] = None
+        x0, x1, y0, y1 = (e if e is not None else v for e, v in zip(seen, (x0, x1, y0, y1)))
     if image is not None:
         img = cv2.remap(np.asarray(image, dtype=np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         px = img[ysel].mean(axis=0)
@@ -1547,13 +1581,21 @@ def body_from_coverage(
                     deep[i] = float(depth[i]) + edge_blur_px
                     reach[i] = max(search_px, deep[i])
                     out[i] = edge_blur_px if depth[i] >= 1.0 else search_px
-        x0, x1 = _edge_near(xs, px, x0, search_px, inward[0], +1), _edge_near(xs, px, x1, search_px, inward[1], -1)
-        y0 = _edge_near(ys, py, y0, reach[0], inward[2], +1, deep[0], out[0])
-        y1 = _edge_near(ys, py, y1, reach[1], inward[3], -1, deep[1], out[1])
+        edges = [x0, x1, y0, y1]
+        for i, (t, prof, sign) in enumerate(((xs, px, +1), (xs, px, -1), (ys, py, +1), (ys, py, -1))):
+            if seen[i] is not None:
+                # the motion told body from ground there; the image's strongest step nearby may be
+                # the body's own shading or its shadow's outer edge (a dark body against its shadow shows none)
+                continue
+            if i < 2:
+                edges[i] = _edge_near(t, prof, edges[i], search_px, inward[i], sign)
+            else:
+                edges[i] = _edge_near(t, prof, edges[i], reach[i - 2], inward[i], sign, deep[i - 2], out[i - 2])
+        x0, x1, y0, y1 = edges
     if not (x1 > x0 and y1 > y0):
         return None
     xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-    if image is not None:
+    if image is not None and (seen[2] is None or seen[3] is None):
         # a vehicle seen from above is mirror-symmetric about its axis, its shadow is not:
         # the symmetry line is the centre line, and only the nearer side's edge is the body's
         reach = max(search_px, 0.25 * (y1 - y0)) if stood else search_px
@@ -1621,6 +1663,53 @@ def _side_rim_depths(core: np.ndarray, rim: np.ndarray, gap: int) -> np.ndarray:
     mid = _central(lines)
     first, last = _extent(core.T)
     return np.array([float(np.median(_edge_runs(rim.T, first, last, gap, reverse=side)[mid])) for side in (False, True)])
+
+
+def _witnessed_edge(t: np.ndarray, d: np.ndarray, start: float, limit: float, k: int, gap: int | None = None, min_share: float = 0.3) -> float | None:
+    """Where a body that moved meets the ground on one side: the median over lines of the step from body to ground.
+
+    ``d`` is ``(lines, len(t))``, each line's share of body pixels (held still while
+    the ground slid under them) less its share of ground pixels (which followed it),
+    sampled at ``t``. From ``start`` (inside the body) towards ``limit``, a line's
+    ground begins at its first sample of ``d <= -0.5`` followed by ``k`` samples of
+    mean ``<= -0.5``; its body ends at the last sample before that of ``d >= 0.5``
+    preceded by ``k`` samples of mean ``>= 0.5``, at most ``gap`` samples (``2 k``
+    when None) before it. The step is midway between the two crossings (an edge pixel
+    mixes both and passes neither test). Over plain ground neither test holds and
+    nothing is witnessed. None unless at least ``min_share`` of the lines (and 3) have a step.
+    """
+    if limit < start:  # walk towards smaller t
+        t, d, start, limit = -t[::-1], d[:, ::-1], -start, -limit
+        flip = -1.0
+    else:
+        flip = 1.0
+    gap = 2 * k if gap is None else gap
+    n, m = d.shape
+    if m < 2 * k + 2:
+        return None
+    c = np.concatenate([np.zeros((n, 1), d.dtype), np.cumsum(d, axis=1)], axis=1)
+    idx = np.arange(m)
+    lo, hi = np.clip(idx - k + 1, 0, m), np.clip(idx + k, 0, m)
+    before = (c[:, idx + 1] - c[:, lo]) / (idx + 1 - lo)
+    after = (c[:, hi] - c[:, idx]) / np.maximum(hi - idx, 1)
+    inside = (t >= start) & (t <= limit)
+    ground = (d <= -0.5) & (after <= -0.5) & inside[None] & (idx >= 1)[None] & (idx + k <= m)[None]
+    body = (d >= 0.5) & (before >= 0.5) & (t >= start)[None] & (idx + 1 < m)[None]
+    has = ground.any(axis=1)
+    g = np.argmax(ground, axis=1)
+    bmask = body & (idx[None] < g[:, None]) & (idx[None] >= (g - gap)[:, None])
+    has &= bmask.any(axis=1)
+    if has.sum() < max(3, min_share * n):
+        return None
+    rows = np.flatnonzero(has)
+    g = g[rows]
+    b = m - 1 - np.argmax(bmask[rows, ::-1], axis=1)
+    step = t[1] - t[0]
+    db, db1 = d[rows, b], d[rows, b + 1]
+    tb = t[b] + np.clip((db - 0.5) / np.maximum(db - db1, 1e-6), 0.0, 1.0) * step
+    dg0, dg = d[rows, g - 1], d[rows, g]
+    tg = t[g - 1] + np.clip((dg0 + 0.5) / np.maximum(dg0 - dg, 1e-6), 0.0, 1.0) * step
+    return flip * float(np.median(0.5 * (tb + tg)))
 
 
 def _resampled(mask: np.ndarray | None, mapx: np.ndarray, mapy: np.ndarray) -> np.ndarray | None:

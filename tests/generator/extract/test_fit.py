@@ -793,3 +793,70 @@ def test_a_standing_dark_body_is_centred_on_its_mirror_line_beside_a_shadow_the_
     # a body that moved (its masks told from its shadow by the ground sliding under it) has its mirror line
     # looked for near its edges' midpoint only
     assert body_from_coverage(cover, None, img, search_px=4.0).width_px > 55.0
+
+
+def _moving_body_sums(rng: np.random.Generator, h: int, w: int, centre, L: float, W: float, n: int = 30, texture=30.0, shadow_rows: int = 6):
+    """Template-frame sums of a body keeping its look while textured ground slides under it, its cast shadow below.
+
+    ``texture``: the ground's std, a number or one per row. Returns the ``(5, h, w)``
+    sums, the mean image and the shadow's pixels.
+    """
+    a = rect_mask(h, w, np.asarray(centre, float), 0.0, L, W)  # each pixel's share of the body
+    shade = np.zeros((h, w))
+    top = int(np.ceil(centre[1] + W / 2))
+    shade[top : top + shadow_rows, int(centre[0] - L / 2) : int(centre[0] + L / 2)] = 1.0
+    shade = np.clip(shade - a, 0.0, 1.0)
+    field = cv2.GaussianBlur(rng.normal(0, 1, (h, w + 3 * n)), (0, 0), 1.5)
+    field = 120.0 + np.broadcast_to(np.asarray(texture, float).reshape(-1, 1), (h, 1)) * field / field.std()
+    body = 150.0 + 25.0 * (np.abs(np.arange(h)[:, None] - centre[1]) < W / 4) + np.zeros((h, w))  # a lighter roof
+    sums, mean = np.zeros((5, h, w)), np.zeros((h, w))
+    for i in range(n):
+        back = field[:, 3 * i : 3 * i + w]  # the ground slides 3 px a frame
+        img = a * (body + rng.normal(0, 1.5, (h, w))) + (1 - a) * back * (1.0 - 0.5 * shade) + rng.normal(0, 1.0, (h, w))
+        sums += np.stack([img, back, img * img, back * back, img * back])
+        mean += img / n
+    return sums, mean, shade > 0.5
+
+
+def _motion_maps(sums: np.ndarray, n: int = 30):
+    from truebox.generator.extract.fit import _follows_ground, _holds_still
+
+    return _holds_still(sums, n, 4.0, margin=2.0), _follows_ground(sums, n, 2.0, 0.5)
+
+
+@pytest.mark.parametrize("with_shadow_map", [False, True])
+def test_a_moving_body_gets_its_edges_where_it_held_still_and_the_ground_slid_by(with_shadow_map):
+    h, w, c, L, W = 48, 120, np.array([60.3, 23.6]), 70.4, 20.6
+    sums, mean, shade = _moving_body_sums(np.random.default_rng(3), h, w, c, L, W)
+    # the masks missed 4 px of the shadow side (paint like the road) and grew 3 px past each end
+    cover = rect_mask(h, w, c - [0.0, 2.0], 0.0, L + 6.0, W - 4.0)
+    shadow = shade if with_shadow_map else None
+    body = body_from_coverage(cover, 0.0, mean, shadow=shadow, motion=_motion_maps(sums))
+    assert body.length_px == pytest.approx(L, abs=0.3)
+    assert body.width_px == pytest.approx(W, abs=0.3)
+    assert np.abs(body.offset_px - c).max() <= 0.3
+    masks_only = body_from_coverage(cover, 0.0, mean, shadow=shadow)
+    assert abs(masks_only.width_px - W) > 3.0  # what the masks and the image alone give
+
+
+def test_over_plain_ground_no_edge_is_witnessed_and_without_a_shadow_map_one_side_is_not_taken_alone():
+    h, w, c, L, W = 48, 120, np.array([60.3, 23.6]), 70.4, 20.6
+    cover = rect_mask(h, w, c - [0.0, 2.0], 0.0, L + 6.0, W - 4.0)
+    flat, mean, _ = _moving_body_sums(np.random.default_rng(3), h, w, c, L, W, texture=0.5)
+    still, ground = _motion_maps(flat)
+    assert not still.any() and not ground.any()
+    a, b = body_from_coverage(cover, 0.0, mean, motion=(still, ground)), body_from_coverage(cover, 0.0, mean)
+    assert (a.length_px, a.width_px, *a.offset_px) == (b.length_px, b.width_px, *b.offset_px)
+    # textured ground only below the body (its shadow side): that side alone is witnessed
+    rows = np.where(np.arange(h) > c[1], 30.0, 0.5)
+    sums, mean, shade = _moving_body_sums(np.random.default_rng(3), h, w, c, L, W, texture=rows)
+    motion = _motion_maps(sums)
+
+    def side_errors(body):
+        return body.offset_px[1] + body.width_px / 2 - (c[1] + W / 2), body.offset_px[1] - body.width_px / 2 - (c[1] - W / 2)
+
+    # the witnessed side, and the other one where the mirror line puts it
+    assert np.abs(side_errors(body_from_coverage(cover, 0.0, mean, shadow=shade, motion=motion))).max() <= 0.5
+    assert np.abs(side_errors(body_from_coverage(cover, 0.0, mean, shadow=shade))).min() > 3.0  # the masks and the image alone
+    # no shadow map: the masks' upper edge may hold a shadow no map tells apart, so the lower side waits for it
+    assert body_from_coverage(cover, 0.0, mean, motion=motion).width_px == body_from_coverage(cover, 0.0, mean).width_px
