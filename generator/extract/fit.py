@@ -14,6 +14,10 @@ next few aligned frames. Alignment poses are poses of the template frame; the
 vehicle body inside the template (centre offset, axis, length, width) is
 estimated once per track from the blob masks of its confident frames mapped into
 the template frame (shadow pixels removed), see :meth:`OrientedBoxFitter.body_of`.
+For a vehicle that moved, the per-pixel statistics of the same frames also tell
+body from ground: a body pixel keeps its look while textured ground slides under
+it, ground and cast shadow follow that ground; where the two meet along a side,
+that is the side's edge (see :func:`body_from_coverage`).
 
 Frames: plate pixels, u right, v down. A plate angle ``a`` is ``atan2(dv, du)`` of
 the forward direction (clockwise on screen). Template pixel (c, r) sits at body
