@@ -10,7 +10,8 @@ touch keep their own boxes and ids.
 A track's plate angle is kept continuous: each box's forward sign is chosen to
 agree with the prediction, so a 180 degree jump cannot happen frame to frame.
 The front is decided once, when the track has moved a clear distance from where
-it started: if it moved backwards relative to its forward axis, the whole track
+it started along its box's axis (a box whose axis lies across the motion, as an
+entering vehicle's may while little of it shows, waits): if it moved backwards relative to its forward axis, the whole track
 turns around (``TrackStates.flipped`` tells the caller to turn the earlier rows
 and the template). A vehicle that then stops keeps its front.
 
@@ -122,6 +123,8 @@ class Tracker:
         min_gate_px: the gate never shrinks below this, pixels.
         angle_weight: cost of a 90 degree axial angle difference, in gate units.
         min_travel_px: distance from the start after which the front is decided.
+        min_front_cos: the front is decided only while the box's axis lies within
+            ``acos(min_front_cos)`` of the direction moved from the start (60 deg).
         smoothing: weight of a new velocity / yaw-rate measurement (0..1].
         plate_size: ``(width, height)`` of the plate; a coasting track whose
             prediction leaves it is dropped at once.
@@ -136,6 +139,7 @@ class Tracker:
         min_gate_px: float = 8.0,
         angle_weight: float = 0.5,
         min_travel_px: float = 20.0,
+        min_front_cos: float = 0.5,
         smoothing: float = 0.5,
         plate_size: tuple[int, int] | None = None,
     ):
@@ -147,6 +151,7 @@ class Tracker:
         self.min_gate_px = float(min_gate_px)
         self.angle_weight = float(angle_weight)
         self.min_travel_px = float(min_travel_px)
+        self.min_front_cos = float(min_front_cos)
         self.smoothing = float(smoothing)
         self.plate_size = plate_size
         self._tracks: list[_Track] = []
@@ -240,11 +245,15 @@ class Tracker:
         if t.hits >= self.min_hits:
             t.confirmed = True
         if not t.front_known and t.travel > max(self.min_travel_px, 0.3 * t.length):
-            t.front_known = True
             moved = c - t.start
-            if moved @ [np.cos(t.angle), np.sin(t.angle)] < 0:
-                t.angle += np.pi
-                return True
+            along = float(moved @ [np.cos(t.angle), np.sin(t.angle)])
+            # a box whose axis lies across the motion (a vehicle entering at the edge, its visible
+            # part wider than long) cannot tell front from rear: wait until the axis follows the motion
+            if abs(along) >= self.min_front_cos * float(np.linalg.norm(moved)):
+                t.front_known = True
+                if along < 0:
+                    t.angle += np.pi
+                    return True
         return False
 
     def _states(self, time_s: float, rows, box_of: dict[int, int], flipped: set[int]) -> TrackStates:

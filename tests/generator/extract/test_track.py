@@ -31,6 +31,21 @@ def test_front_is_decided_from_motion_and_kept_when_stopped():
     assert len(np.unique(st.track_id)) == 1
 
 
+def test_an_entering_vehicle_boxed_across_its_motion_gets_its_front_once_the_box_follows_the_motion():
+    tr = Tracker(min_hits=2)
+    flips = 0
+    for k in range(30):
+        x, y = 1270.0 - 5.0 * k, 250.0 + 0.2 * k  # drives left in from the right edge
+        # while little of it shows, its box is wider than long: the box's axis lies across the motion
+        across = k < 8
+        st = tr.update(boxes([[x, y]], [np.pi / 2 if across else 0.0], L=20.0 if across else 80.0), k / 30.0)
+        flips += int(st.flipped.sum())
+        if across:
+            assert not st.front_known[0]
+    assert flips == 1 and st.front_known[0]
+    assert st.forward_px[0] @ [-1.0, 0.0] > 0.99  # front points the way it drove
+
+
 def test_yaw_stays_continuous_through_a_half_turn():
     tr = Tracker(min_hits=1)
     angles = []
