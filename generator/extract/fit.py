@@ -197,6 +197,23 @@ def _mask_rectangle(mask: np.ndarray, origin_uv: np.ndarray) -> tuple[np.ndarray
     return np.asarray(origin_uv, dtype=np.float64) + [cu, cv_], fwd, float(length), float(width)
 
 
+def _rectangle_along(mask: np.ndarray, origin_uv: np.ndarray, forward: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The rectangle of a boolean mask (top-left pixel at ``origin_uv``) with its long side along ``forward``: centre, unit forward, length, width."""
+    f = np.asarray(forward, dtype=np.float64)
+    f = f / max(float(np.hypot(*f)), 1e-12)
+    p = np.array([-f[1], f[0]])
+    vv, uu = np.nonzero(mask)
+    if uu.size == 0:
+        return np.asarray(origin_uv, dtype=np.float64), f, 0.0, 0.0
+    # pixel corners, as the minimum-area rectangle takes them
+    cu = np.concatenate([uu + du for du in (-0.5, 0.5, 0.5, -0.5)]).astype(np.float64)
+    cv_ = np.concatenate([vv + dv for dv in (-0.5, -0.5, 0.5, 0.5)]).astype(np.float64)
+    a, b = cu * f[0] + cv_ * f[1], cu * p[0] + cv_ * p[1]
+    ma, mb = 0.5 * (a.min() + a.max()), 0.5 * (b.min() + b.max())
+    centre = np.asarray(origin_uv, dtype=np.float64) + ma * f + mb * p
+    return centre, f, float(np.ptp(a)), float(np.ptp(b))
+
+
 @dataclass(frozen=True)
 class BodyGeometry:
     """The vehicle body inside a track's template frame, plate pixels.
@@ -361,6 +378,11 @@ class OrientedBoxFitter:
             drops the pixels found to be ground or cast shadow (see :meth:`_refine_mask`).
         stable_area: relative blob-area change between two frames below which a
             new track is taken as fully in view and its template is cut.
+        min_axis_cos: a track moving at least its blob's width a second gets no
+            template from a blob whose long side lies further than ``acos`` of this
+            (45 deg) from the way it moves; it waits for a blob that follows the motion,
+            for at most ``max_axis_waits`` such frames, then its template is cut on the
+            motion's axis around the blob.
         align_pixels: a template mask with at least four times this many pixels is
             aligned on every ``k``-th row and column of it (the largest ``k`` that
             leaves this many or more; 0: every pixel). The score and the inliers are
@@ -390,6 +412,8 @@ class OrientedBoxFitter:
         inlier_threshold: float = 1.5,
         shadow_ratio: tuple[float, float] = (0.3, 0.95),
         stable_area: float = 0.08,
+        min_axis_cos: float = 0.7,
+        max_axis_waits: int = 3,
         mask_grow_px: int = 0,
         size_frames: int = 30,
         size_every: int = 5,
@@ -427,6 +451,8 @@ class OrientedBoxFitter:
         self.inlier_threshold = float(inlier_threshold)
         self.shadow_ratio = shadow_ratio
         self.stable_area = float(stable_area)
+        self.min_axis_cos = float(min_axis_cos)
+        self.max_axis_waits = int(max_axis_waits)
         self.mask_grow_px = int(mask_grow_px)
         self.size_frames = int(size_frames)
         self.size_every = max(1, int(size_every))
@@ -448,6 +474,7 @@ class OrientedBoxFitter:
         self.edge_slack_px = max(4.0, edge_slack_m * px_per_m) if px_per_m else 4.0
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
         self._last_area: dict[int, float] = {}
+        self._axis_waits: dict[int, int] = {}
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
         self._canvas: _Canvas | None = None
         self._buffers: dict = {}  # the canvas arrays, lent again on every frame
@@ -530,9 +557,20 @@ class OrientedBoxFitter:
                 self._last_area[tid] = area
                 stable = last is not None and abs(area - last) <= self.stable_area * max(area, last)
                 big_enough = coarse.length_px[bi] >= self.min_length_px and coarse.width_px[bi] >= self.min_width_px
-                if stable and big_enough and not coarse.truncated[bi] and not _blob_shared(blobs, bi, priors, k):
-                    tpl = self._start_template(tid, gray, bg, blobs, bi, coarse.center_px[bi], f,
-                                               coarse.length_px[bi], coarse.width_px[bi])  # fmt: skip
+                # a blob whose long side lies across the way its track moves is no vehicle's outline (a
+                # light car's mask in pieces): a template cut on it would keep that axis for good
+                v = np.asarray(priors.velocity_pxps[k], dtype=np.float64)
+                speed = float(np.hypot(*v))
+                across = speed >= coarse.width_px[bi] and abs(float(coarse.forward_px[bi] @ v)) < self.min_axis_cos * speed
+                start = (coarse.center_px[bi], f, coarse.length_px[bi], coarse.width_px[bi])
+                if across:
+                    waited = self._axis_waits[tid] = self._axis_waits.get(tid, 0) + 1
+                    if waited > self.max_axis_waits:
+                        # no blob of it ever followed the motion: cut the template on the motion's axis, around the blob
+                        start = _rectangle_along(blobs.masks[bi], blobs.boxes_xyxy[bi, :2], v * (1.0 if v @ f0 >= 0 else -1.0))
+                        across = False
+                if stable and big_enough and not across and not coarse.truncated[bi] and not _blob_shared(blobs, bi, priors, k):
+                    tpl = self._start_template(tid, gray, bg, blobs, bi, *start)
                 if tpl is None:
                     out.append((coarse.center_px[bi], f, coarse.length_px[bi], coarse.width_px[bi], 0.0,
                                 bool(coarse.truncated[bi]), False, bi))  # fmt: skip
@@ -582,6 +620,9 @@ class OrientedBoxFitter:
         for tid in list(self._last_area):
             if tid not in alive:
                 del self._last_area[tid]
+        for tid in list(self._axis_waits):
+            if tid not in alive or tid in self._templates:
+                del self._axis_waits[tid]
         return _boxes_from_rows(out)
 
     def _background_gray(self, background: np.ndarray | None) -> np.ndarray | None:

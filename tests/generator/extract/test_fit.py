@@ -860,3 +860,28 @@ def test_over_plain_ground_no_edge_is_witnessed_and_without_a_shadow_map_one_sid
     assert np.abs(side_errors(body_from_coverage(cover, 0.0, mean, shadow=shade))).min() > 3.0  # the masks and the image alone
     # no shadow map: the masks' upper edge may hold a shadow no map tells apart, so the lower side waits for it
     assert body_from_coverage(cover, 0.0, mean, motion=motion).width_px == body_from_coverage(cover, 0.0, mean).width_px
+
+
+def test_a_moving_car_whose_mask_lies_across_its_motion_gets_its_template_along_the_motion():
+    """A light car's mask in pieces (only a band across it): its template is cut on the way it moves, not on the band."""
+    from truebox.generator.extract.fit import _rectangle_along
+
+    scene = _textured_car_scene(np.random.default_rng(2), H=120, W=260)
+    fitter, tracker = OrientedBoxFitter(), Tracker(min_hits=1)
+    tid = None
+    for k in range(10):
+        c = np.array([60.0 + 6.0 * k, 60.0])  # drives right at 6 px a frame
+        img, _ = scene(c, 0.0)
+        band = rect_mask(120, 260, c + [18.0, 0.0], 0.0, 12.0, 26.0) >= 0.5  # 12 px along, 26 across
+        st = tracker.update(fitter.fit(img, one_blob(band, k), tracker.predict(k / 30.0)), k / 30.0)
+        tid = int(st.track_id[0])
+        if k < 2:
+            assert not fitter.has_template(tid)  # no motion known yet, or no stable blob
+    assert fitter.has_template(tid)
+    heading = float(np.angle(fitter._templates[tid].chip_heading))
+    assert abs(np.cos(heading)) > 0.99  # along the motion, not across it
+    # the rectangle along a given direction holds the band's pixel corners
+    centre, fwd, L, W = _rectangle_along(band, np.zeros(2), np.array([1.0, 0.0]))
+    rows, cols = np.nonzero(band)
+    assert (L, W) == (float(np.ptp(cols) + 1), float(np.ptp(rows) + 1)) and L < W
+    assert np.allclose(centre, [0.5 * (cols.min() + cols.max()), 0.5 * (rows.min() + rows.max())])
