@@ -383,6 +383,8 @@ class OrientedBoxFitter:
             (45 deg) from the way it moves; it waits for a blob that follows the motion,
             for at most ``max_axis_waits`` such frames, then its template is cut on the
             motion's axis around the blob.
+        max_slip_deg: a tracked vehicle's predicted heading is kept within this of the
+            axis of its motion (see :meth:`_within_slip`).
         align_pixels: a template mask with at least four times this many pixels is
             aligned on every ``k``-th row and column of it (the largest ``k`` that
             leaves this many or more; 0: every pixel). The score and the inliers are
@@ -414,6 +416,7 @@ class OrientedBoxFitter:
         stable_area: float = 0.08,
         min_axis_cos: float = 0.7,
         max_axis_waits: int = 3,
+        max_slip_deg: float = 10.0,
         mask_grow_px: int = 0,
         size_frames: int = 30,
         size_every: int = 5,
@@ -453,6 +456,7 @@ class OrientedBoxFitter:
         self.stable_area = float(stable_area)
         self.min_axis_cos = float(min_axis_cos)
         self.max_axis_waits = int(max_axis_waits)
+        self.max_slip_deg = float(max_slip_deg)
         self.mask_grow_px = int(mask_grow_px)
         self.size_frames = int(size_frames)
         self.size_every = max(1, int(size_every))
@@ -577,6 +581,7 @@ class OrientedBoxFitter:
                     continue
                 c0 = coarse.center_px[bi]
                 f0 = f
+            f0 = self._within_slip(f0, priors.velocity_pxps[k], tpl.coarse.width_px)
             atpl = self._body_view(tpl, float(_angle_of(f0)))
             res = self._align(gray, atpl, c0, float(_angle_of(f0)), valid_mask)
             if res is None or res[2] < self.min_score or res[3] < self.min_inliers:
@@ -788,6 +793,26 @@ class OrientedBoxFitter:
         inliers = float(inl.mean() * ok.mean())
         truncated = bool(ok.mean() < 0.999)
         return c, a, max(0.0, min(1.0, ncc)), inliers, truncated
+
+    def _within_slip(self, forward: np.ndarray, velocity: np.ndarray, width_px: float) -> np.ndarray:
+        """A predicted forward no further than ``max_slip_deg`` from the axis of the track's motion.
+
+        A moving body points along its motion but for its slip angle. Where a partly
+        hidden vehicle's alignment drifted (each frame's angle from the last, the
+        turn rate frozen while it is hidden), its prediction turns away from the
+        way it moves; it is brought back to the slip's bound. Only for a track that
+        moves at least its width a second; driving backwards is the same axis.
+        """
+        v = np.asarray(velocity, dtype=np.float64)
+        if float(np.hypot(*v)) < width_px:
+            return forward
+        m = float(np.arctan2(v[1], v[0]))
+        d = float(np.angle(np.exp(1j * (float(_angle_of(forward)) - m))))
+        if abs(d) > np.pi / 2:
+            m += np.pi
+            d = float(np.angle(np.exp(1j * (float(_angle_of(forward)) - m))))
+        lim = np.deg2rad(self.max_slip_deg)
+        return forward if abs(d) <= lim else _unit(m + np.clip(d, -lim, lim))
 
     def _held_angle_align(self, gray, atpl: _Template, tpl: _Template, c0, a0: float, valid_mask, steps: int = 2):
         """Align at held angles within ``hidden_max_turn_deg`` of the predicted ``a0``; the best NCC (or None).

@@ -885,3 +885,34 @@ def test_a_moving_car_whose_mask_lies_across_its_motion_gets_its_template_along_
     rows, cols = np.nonzero(band)
     assert (L, W) == (float(np.ptp(cols) + 1), float(np.ptp(rows) + 1)) and L < W
     assert np.allclose(centre, [0.5 * (cols.min() + cols.max()), 0.5 * (rows.min() + rows.max())])
+
+
+def test_a_drifted_prediction_of_a_moving_vehicle_is_brought_back_to_its_slip_bound():
+    """A hidden vehicle's prediction that turned away from the way it moves is held within the slip's bound of its motion."""
+    fitter = OrientedBoxFitter(max_slip_deg=10.0)
+
+    def bounded(angle_deg, velocity, width=20.0):
+        f = np.array([np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))])
+        g = fitter._within_slip(f, np.asarray(velocity, float), width)
+        return float(np.rad2deg(np.arctan2(g[1], g[0])))
+
+    assert bounded(40.0, [120.0, 0.0]) == pytest.approx(10.0)  # drifted: back to the bound, on its side
+    assert bounded(45.0, [0.0, 120.0]) == pytest.approx(80.0)  # moving down the plate
+    assert bounded(6.0, [120.0, 0.0]) == pytest.approx(6.0)  # a slip within the bound stays
+    assert bounded(150.0, [120.0, 0.0]) == pytest.approx(170.0)  # driving backwards: the same axis
+    assert bounded(40.0, [15.0, 0.0]) == pytest.approx(40.0)  # too slow to tell: as predicted
+    # in the fitter, a car aligned from a prediction turned 40 deg off its motion comes out on its heading
+    from truebox.generator.extract.track import TrackStates
+
+    scene = _textured_car_scene(np.random.default_rng(6), H=120, W=260)
+    tracker = Tracker(min_hits=1)
+    for k in range(8):
+        img, m = scene(np.array([60.0 + 4.0 * k, 60.0]), 0.0)  # drives right at 4 px a frame
+        st = tracker.update(fitter.fit(img, one_blob(m, k), tracker.predict(k / 30.0)), k / 30.0)
+    assert fitter.has_template(int(st.track_id[0]))
+    img, m = scene(np.array([92.0, 60.0]), 0.0)
+    pred = tracker.predict(8 / 30.0)
+    turned = np.deg2rad(40.0)
+    drifted = TrackStates(**{**pred.__dict__, "forward_px": np.array([[np.cos(turned), np.sin(turned)]]), "angle_rad": np.array([turned])})
+    boxes = fitter.fit(img, one_blob(m, 8), drifted)
+    assert abs(np.rad2deg(np.arctan2(boxes.forward_px[0, 1], boxes.forward_px[0, 0]))) < 0.5
