@@ -223,14 +223,15 @@ def test_turning_truck_keeps_yaw_through_90_degrees():
     rng = np.random.default_rng(1)
     L, Wd = 9.0, 2.5
     spr = vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 190)
-    radius, centre = 170.0, np.array([150.0, 360.0])
+    radius, centre = 150.0, np.array([150.0, 180.0])  # the centre of the turn lies on its left (up on screen)
 
     def pose(t):
-        # drives east, then turns left (north on the ground: up on screen) through 90 degrees
+        # drives east, then turns left (north on the ground: up on screen) through 90 degrees,
+        # its centre moving along its heading (no slip)
         if t < 1.0:
-            return np.array([centre[0] - 90 + 90 * t, centre[1] - radius]), 0.0
+            return np.array([centre[0] - 90 + 90 * t, centre[1] + radius]), 0.0
         phi = min((t - 1.0) * 0.8, np.pi / 2)
-        c = centre + radius * np.array([np.sin(phi), -np.cos(phi)])
+        c = centre + radius * np.array([np.sin(phi), np.cos(phi)])
         return c, -phi
 
     frames, truth, canopy = render_scene([Actor(spr, L, Wd, pose)], 3.2, seed=2)
