@@ -178,16 +178,10 @@ def _mask_rectangle(mask: np.ndarray, origin_uv: np.ndarray) -> tuple[np.ndarray
 
     Pixels are unit squares, so the rectangle is fitted on the pixel corners.
     """
-    m8 = np.ascontiguousarray(mask, dtype=np.uint8)
-    contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
+    corners = _outline_corners(mask)
+    if corners is None:
         c = np.asarray(origin_uv, dtype=np.float64) + np.array(mask.shape[::-1]) / 2.0 - 0.5
         return c, np.array([1.0, 0.0]), 0.0, 0.0
-    pts = np.concatenate([c.reshape(-1, 2) for c in contours])
-    uu, vv = pts[:, 0], pts[:, 1]
-    corners = np.concatenate(
-        [np.stack([uu + du, vv + dv], axis=1) for du, dv in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5))]
-    ).astype(np.float32)
     (cu, cv_), (w, h), ang = cv2.minAreaRect(corners)
     a = np.deg2rad(ang)
     if w >= h:
@@ -197,17 +191,27 @@ def _mask_rectangle(mask: np.ndarray, origin_uv: np.ndarray) -> tuple[np.ndarray
     return np.asarray(origin_uv, dtype=np.float64) + [cu, cv_], fwd, float(length), float(width)
 
 
+def _outline_corners(mask: np.ndarray) -> np.ndarray | None:
+    """``(n, 2)`` float32 corners (u, v) of the pixels on a boolean mask's outer outlines (pixels are unit squares); None: empty."""
+    contours, _ = cv2.findContours(np.ascontiguousarray(mask, dtype=np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return None
+    pts = np.concatenate([c.reshape(-1, 2) for c in contours])
+    uu, vv = pts[:, 0], pts[:, 1]
+    return np.concatenate(
+        [np.stack([uu + du, vv + dv], axis=1) for du, dv in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5))]
+    ).astype(np.float32)
+
+
 def _rectangle_along(mask: np.ndarray, origin_uv: np.ndarray, forward: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
     """The rectangle of a boolean mask (top-left pixel at ``origin_uv``) with its long side along ``forward``: centre, unit forward, length, width."""
     f = np.asarray(forward, dtype=np.float64)
     f = f / max(float(np.hypot(*f)), 1e-12)
     p = np.array([-f[1], f[0]])
-    vv, uu = np.nonzero(mask)
-    if uu.size == 0:
+    corners = _outline_corners(mask)
+    if corners is None:
         return np.asarray(origin_uv, dtype=np.float64), f, 0.0, 0.0
-    # pixel corners, as the minimum-area rectangle takes them
-    cu = np.concatenate([uu + du for du in (-0.5, 0.5, 0.5, -0.5)]).astype(np.float64)
-    cv_ = np.concatenate([vv + dv for dv in (-0.5, -0.5, 0.5, 0.5)]).astype(np.float64)
+    cu, cv_ = corners[:, 0].astype(np.float64), corners[:, 1].astype(np.float64)
     a, b = cu * f[0] + cv_ * f[1], cu * p[0] + cv_ * p[1]
     ma, mb = 0.5 * (a.min() + a.max()), 0.5 * (b.min() + b.max())
     centre = np.asarray(origin_uv, dtype=np.float64) + ma * f + mb * p
@@ -809,8 +813,7 @@ class OrientedBoxFitter:
         m = float(np.arctan2(v[1], v[0]))
         d = float(np.angle(np.exp(1j * (float(_angle_of(forward)) - m))))
         if abs(d) > np.pi / 2:
-            m += np.pi
-            d = float(np.angle(np.exp(1j * (float(_angle_of(forward)) - m))))
+            m, d = m + np.pi, float(np.angle(-np.exp(1j * d)))
         lim = np.deg2rad(self.max_slip_deg)
         return forward if abs(d) <= lim else _unit(m + np.clip(d, -lim, lim))
 

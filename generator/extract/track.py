@@ -11,9 +11,10 @@ A track's plate angle is kept continuous: each box's forward sign is chosen to
 agree with the prediction, so a 180 degree jump cannot happen frame to frame.
 The front is decided once, when the track has moved a clear distance from where
 it started along its box's axis (a box whose axis lies across the motion, as an
-entering vehicle's may while little of it shows, waits): if it moved backwards relative to its forward axis, the whole track
-turns around (``TrackStates.flipped`` tells the caller to turn the earlier rows
-and the template). A vehicle that then stops keeps its front.
+entering vehicle's may while little of it shows, waits): if it moved backwards
+relative to its forward axis, the whole track turns around
+(``TrackStates.flipped`` tells the caller to turn the earlier rows and the
+template). A vehicle that then stops keeps its front.
 
 Plate pixels throughout (u right, v down); angles are plate angles
 ``atan2(dv, du)``; times in seconds.
