@@ -583,8 +583,7 @@ class OrientedBoxFitter:
                     out.append((coarse.center_px[bi], f, coarse.length_px[bi], coarse.width_px[bi], 0.0,
                                 bool(coarse.truncated[bi]), False, bi))  # fmt: skip
                     continue
-                c0 = coarse.center_px[bi]
-                f0 = f
+                c0, f0 = start[0], start[1]  # the pose the template was cut at
             f0 = self._within_slip(f0, priors.velocity_pxps[k], tpl.coarse.width_px)
             atpl = self._body_view(tpl, float(_angle_of(f0)))
             res = self._align(gray, atpl, c0, float(_angle_of(f0)), valid_mask)
