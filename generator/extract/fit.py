@@ -964,9 +964,13 @@ class OrientedBoxFitter:
         total = h.sum()
         if total < self.min_shadow_pixels:
             return None
-        # the peak that stands out most above its surroundings (a broad hump of dark paint does not)
+        # the peak that stands out most above its surroundings (a broad hump of dark paint does not);
+        # the surroundings' mean is taken over the ratios a candidate can have: the bins past the
+        # bounds are empty by the test, not by the capture, and would make a peak of the bound
         narrow = np.convolve(h, np.ones(3) / 3.0, mode="same")
-        broad = np.convolve(h, np.ones(21) / 21.0, mode="same")
+        lo, hi = self.shadow_ratio
+        admitted = ((_SHADOW_BINS >= lo - 0.005) & (_SHADOW_BINS <= hi + 0.005)).astype(np.float64)
+        broad = np.convolve(h, np.ones(21), mode="same") / np.maximum(np.convolve(admitted, np.ones(21), mode="same"), 1.0)
         k = int(np.argmax(narrow - broad))
         near = h[max(k - 5, 0) : k + 6].sum()
         if near < self.shadow_peak_share * total:

@@ -916,3 +916,21 @@ def test_a_drifted_prediction_of_a_moving_vehicle_is_brought_back_to_its_slip_bo
     drifted = TrackStates(**{**pred.__dict__, "forward_px": np.array([[np.cos(turned), np.sin(turned)]]), "angle_rad": np.array([turned])})
     boxes = fitter.fit(img, one_blob(m, 8), drifted)
     assert abs(np.rad2deg(np.arctan2(boxes.forward_px[0, 1], boxes.forward_px[0, 0]))) < 0.5
+
+
+def test_the_shadow_ratio_is_the_shadows_peak_not_the_rise_of_lit_ground_at_the_tests_upper_bound():
+    from truebox.generator.extract.fit import _SHADOW_BINS
+
+    # the candidates of a capture: a cast shadow's sharp peak at 0.49, dark paint spread
+    # over every ratio, and lit ground that is barely dimmed piling up towards the test's
+    # upper bound (0.95), past which no candidate can lie
+    fitter = OrientedBoxFitter()
+    lo, hi = fitter.shadow_ratio
+    r = _SHADOW_BINS
+    h = 5000.0 * np.exp(-0.5 * ((r - 0.49) / 0.035) ** 2) + 1500.0 + 3500.0 * np.clip((r - 0.84) / 0.09, 0.0, 1.0)
+    h[(r < lo - 0.005) | (r > hi + 0.005)] = 0.0
+    fitter._shadow_hist[:] = np.round(h).astype(np.int64)
+    assert fitter.shadow_ratio_estimate() == pytest.approx(0.495, abs=0.011)
+    # with no shadow in the capture the lit ground's rise is no shadow ratio
+    fitter._shadow_hist[:] = np.round(np.where(r < 0.6, 1500.0, h)).astype(np.int64)
+    assert fitter.shadow_ratio_estimate() is None
