@@ -20,7 +20,7 @@ from truebox.generator.extract.channels import channel_max
 from truebox.generator.extract.stabilize import valid_mask_for, warp_to_plate
 from truebox.generator.extract.types import Frame, Registration
 
-__all__ = ["BackgroundModel", "local_gain", "gain_code", "ratio_code", "GAIN_CODE_SCALE", "neutral_fill", "nearest_fill"]
+__all__ = ["BackgroundModel", "local_gain", "gain_code", "ratio_code", "GAIN_CODE_SCALE", "neutral_fill", "neutral_median", "nearest_fill"]
 
 
 @dataclass(frozen=True)
@@ -198,6 +198,32 @@ def neutral_fill(code: np.ndarray, valid: np.ndarray) -> None:
     if bad.any():
         yy, xx = np.nonzero(bad)
         code[yy, xx] = np.where((yy + xx) % 2 == 0, 0, 255).astype(np.uint8)[:, None] if code.ndim == 3 else np.where((yy + xx) % 2 == 0, 0, 255)
+
+
+def neutral_median(code: np.ndarray, valid: np.ndarray, window_px: int) -> np.ndarray:
+    """Median of the known pixels of a uint8 image over a square of ``window_px`` (odd, >= 3), same shape.
+
+    The unknown pixels are made neutral first (:func:`neutral_fill`). Within half a
+    window of the image's edge the square is moved inside the image instead of
+    crossing it (``cv2.medianBlur`` would count the edge rows and columns again for
+    the part outside, and a truncated square holds half the pixels): the median there
+    is that of the nearest square lying wholly inside, so a vehicle at the edge still
+    covers no more of its window than it would inside. ``code`` is left as it is.
+    """
+    k = int(window_px)
+    h, w = code.shape[:2]
+    if k < 3 or k % 2 == 0 or k > min(h, w):
+        raise ValueError(f"window_px: expected an odd integer from 3 to {min(h, w)} (the image's smaller side), got {window_px!r}")
+    p = k // 2
+    filled = code.copy()
+    neutral_fill(filled, valid)
+    med = cv2.medianBlur(filled, k)
+    # the edge bands take the median of the square whose centre is p pixels in
+    med[:p] = med[p]
+    med[h - p :] = med[h - 1 - p]
+    med[:, :p] = med[:, p : p + 1]
+    med[:, w - p :] = med[:, w - 1 - p : w - p]
+    return med
 
 
 def nearest_fill(img: np.ndarray, valid: np.ndarray) -> None:

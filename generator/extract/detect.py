@@ -8,7 +8,9 @@ per metre; from step 3 on only in padded tiles around the seeded components):
 2. the colour difference (largest channel, two-way 3x3 range distance so that
    resampling blur at paint edges does not count) is thresholded with hysteresis
    at multiples of the local noise level (a median over a window wider than any
-   vehicle, so textured ground gets a higher threshold than asphalt);
+   vehicle, so textured ground gets a higher threshold than asphalt; at the plate's
+   edge the window is moved inside it, not cut, so a vehicle coming in there does not
+   fill most of it);
 3. small closing and hole filling join a vehicle's parts; an opening with a disc a
    little narrower than the narrowest vehicle removes pedestrians, bicycles, thin
    shadows, swaying foliage edges, paint glints and compression noise, and parts of
@@ -58,7 +60,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from truebox.generator.extract.background import _LOG_PLUS_8, GAIN_CODE_SCALE, BackgroundModel, gain_code, neutral_fill, ratio_code
+from truebox.generator.extract.background import _LOG_PLUS_8, GAIN_CODE_SCALE, BackgroundModel, gain_code, neutral_fill, neutral_median, ratio_code
 from truebox.generator.extract.channels import channel_max, channel_mean
 from truebox.generator.extract.types import Blobs, Frame
 from truebox.generator.groundmap import GroundMap
@@ -727,10 +729,14 @@ class MotionDetector:
         small = self._to_gain_grid(diff.astype(np.float32))
         code = np.clip(small * 8.0, 0, 255).astype(np.uint8)
         gsize = self._gsize
-        neutral_fill(code, self._to_gain_grid(valid.view(np.uint8), cv2.INTER_NEAREST).view(bool))
+        known = self._to_gain_grid(valid.view(np.uint8), cv2.INTER_NEAREST).view(bool)
         k = max(3, self._gain_window | 1)
         k = min(k, 255, (min(gsize) // 2) * 2 - 1)
-        med = cv2.medianBlur(code, k) if k >= 3 else code
+        if k >= 3:
+            med = neutral_median(code, known, k)  # at the plate's edge a square wholly inside it, as elsewhere
+        else:
+            neutral_fill(code, known)
+            med = code
         return self._from_gain_grid(med.astype(np.float32) * np.float32(1.4826 / 8.0))
 
     def _segment(

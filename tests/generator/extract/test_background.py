@@ -89,3 +89,25 @@ def test_gain_code_from_uint8_tables_matches_the_float_log_ratio():
     assert gain == pytest.approx(0.7 * (np.median(road) + 8 / 0.7) / (np.median(road) + 8), abs=0.02)
     with pytest.raises(ValueError, match="equal"):
         gain_code(frame[:, :-1], road, valid, 31)
+
+
+def test_neutral_median_keeps_a_whole_window_at_the_image_edge_and_ignores_unknown_pixels():
+    from truebox.generator.extract.background import neutral_median
+
+    rng = np.random.default_rng(4)
+    code = rng.integers(5, 15, (60, 80)).astype(np.uint8)  # the noise level of empty ground
+    code[20:40, 0:8] = 200  # a vehicle at the left edge: 8 of the 11 columns a cut window keeps there
+    valid = np.ones(code.shape, bool)
+    med = neutral_median(code, valid, 21)
+    assert med[30, 0] < 20 and med[30, 5] < 20  # the square moved inside holds 8 of 21 columns of it
+    assert cv2.medianBlur(code, 21)[30, 0] == 200  # a window cut at the edge is mostly that vehicle
+    assert np.array_equal(med[10:50, 10:70], cv2.medianBlur(code, 21)[10:50, 10:70])  # inside: the plain median
+    # unknown pixels (bright, outside the frame's coverage) do not pull it either
+    code2 = code.copy()
+    code2[:, 60:] = 255
+    valid2 = valid.copy()
+    valid2[:, 60:] = False
+    assert np.all(neutral_median(code2, valid2, 21)[:, 40:60] < 20)
+    assert np.array_equal(code2[:, 60:], np.full((60, 20), 255, np.uint8))  # the input is left as it is
+    with pytest.raises(ValueError, match="window_px"):
+        neutral_median(code, valid, 20)

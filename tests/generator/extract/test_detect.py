@@ -462,3 +462,26 @@ def test_a_body_found_in_the_last_frame_does_not_turn_into_ground_in_place():
         blobs = det.detect(_noisy(frame, rng), k, k / 10)
         assert len(blobs) == 1, k
         assert np.hypot(*(blobs.centroid_px[0] - (300, 300))) < 4
+
+
+def test_a_light_truck_at_the_plate_edge_is_masked_whole():
+    # A light truck whose rear has just come in at the plate's left edge, a car on each
+    # side of it at the same edge: together they fill most of the half of a noise window
+    # that lies inside the plate there, and a window cut at the edge would raise the
+    # threshold to theirs and leave the truck's rear out of its mask.
+    plate = _road(3)
+    rng = np.random.default_rng(5)
+    frame = plate.copy()
+    truck = ((2 + 40.0, 200.0), (80.0, 26.0), 0.0)  # 8 m x 2.6 m, its rear 2 px inside the edge
+    cv2.fillConvexPoly(frame, np.round(cv2.boxPoints(truck)).astype(np.int32), (200, 200, 200))
+    frame = _shadow(frame, (2 + 40.0, 182.0), 8.0, 1.2, 0.0)  # its shadow beside it
+    cv2.fillConvexPoly(frame, np.round(cv2.boxPoints(((2 + 22.5, 235.0), (45.0, 18.0), 0.0))).astype(np.int32), (60, 70, 160))
+    valid = np.ones((H, W), bool)
+    valid[:, :1] = False  # the frame's coverage begins a pixel in
+    blobs = _detector(plate).detect(_noisy(frame, rng), 0, 0.0, valid_mask=valid)
+    body = np.zeros((H, W), np.uint8)
+    cv2.fillConvexPoly(body, np.round(cv2.boxPoints(((2 + 40.0, 200.0), (74.0, 20.0), 0.0))).astype(np.int32), 1)
+    covered = np.zeros((H, W), bool)
+    for (u0, v0, u1, v1), m in zip(blobs.boxes_xyxy.astype(int), blobs.masks):
+        covered[v0:v1, u0:u1] |= m
+    assert covered[body > 0].mean() > 0.97
