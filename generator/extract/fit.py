@@ -268,6 +268,8 @@ class _Template:
         self.chip_heading = 0j  # sum of exp(i * plate angle) over the frames averaged into the chip
         # (fg_count, body, own shadow direction, {shaded sides: view}) of :meth:`OrientedBoxFitter._body_view`
         self.body_view: tuple | None = None
+        # (fg_count, shadow ratio, unit vote or None, whether from a band's slant) of OrientedBoxFitter._shadow_vote
+        self.vote: tuple | None = None
         self.turned = 0.0  # how far (radians) the template turned over its confident frames
         self.heading_sum = 0j  # sum of exp(i * plate angle) over the frames in the coverage map
         self.start: np.ndarray | None = None  # plate centre at the first frame of the coverage map
@@ -320,6 +322,7 @@ class _Template:
         self.heading_sum = -self.heading_sum
         self.chip_heading = -self.chip_heading
         self.body_view = None
+        self.vote = None
         self._build()
 
     def affine(self, center: np.ndarray, angle: float) -> np.ndarray:
@@ -480,7 +483,10 @@ class OrientedBoxFitter:
         self.turned_view_deg = float(turned_view_deg)
         # how far inside a mask's edge a shadow band may start (the detector grows its masks in metres)
         self.edge_slack_px = max(4.0, edge_slack_m * px_per_m) if px_per_m else 4.0
+        # a cast shadow's soft outer rim: penumbra and blur, about a quarter metre where the resolution is known
+        self._band_rim_px = max(self.penumbra_px, 0.25 * px_per_m) if px_per_m else self.penumbra_px
         self._shadow_hist = np.zeros(_SHADOW_BINS.size, np.int64)
+        self._settled = False  # set by body_of: shadow votes are no longer measured only now and then
         self._last_area: dict[int, float] = {}
         self._axis_waits: dict[int, int] = {}
         self._colour: tuple[np.ndarray, np.ndarray] | None = None
@@ -698,6 +704,7 @@ class OrientedBoxFitter:
         tpl = self._templates.get(tid) or self._retired.get(tid)
         if tpl is None:
             return None
+        self._settled = True  # the final estimates: every track's shadow vote is measured on all its frames
         return self._estimate_body(tpl, angle_rad)
 
     def body_preview(self, track_id: int, every: int = 10) -> BodyGeometry | None:
@@ -1035,7 +1042,8 @@ class OrientedBoxFitter:
             tpl._build()
             tpl.body_view = None
 
-    def _estimate_body(self, tpl: _Template, angle_rad: float | None = None) -> BodyGeometry:
+    def _estimate_body(self, tpl: _Template, angle_rad: float | None = None, sun_known: bool = True) -> BodyGeometry:
+        """The body in the template frame from its maps; ``sun_known=False``: the capture's sun left aside (every side may hold a shadow)."""
         if tpl.fg_count < 1:
             return tpl.coarse
         coverage, shadow = self._shadow_maps(tpl)
@@ -1044,7 +1052,7 @@ class OrientedBoxFitter:
             # the masks' mean already leaves it out where it lay less than half of the time
             shadow = None
         sides = (True, True, True, True)
-        sun = self.shadow_direction()
+        sun = self.shadow_direction() if sun_known else None
         if shadow is not None and sun is not None and tpl.heading_sum != 0:
             # the capture's one sun: a shadow can only lie on the sides facing away from it
             # (in the template's mean heading over the frames of its map: a vehicle may turn)
@@ -1117,49 +1125,81 @@ class OrientedBoxFitter:
         return _ground_rim(tpl.follow, tpl.fg_count, coverage, self._rim_depth_px(), colour=tpl.colour_sum)
 
     def _shadow_vote(self, tpl: _Template) -> np.ndarray | None:
-        """Unit plate vector from one track's body towards its cast shadow: its shadow's excess beyond its outline.
+        """Unit plate vector from one track's body towards its cast shadow (see :func:`shadow_band_direction`).
 
-        In the template's mean heading over the frames of its map (see
-        :func:`_shadow_excess`). None: no shadow ratio known yet, or no shadow beyond the outline.
+        Read off the mean image over the mean background under the template
+        (the ground's gain divided out) over the frames of its map; where no band
+        is deep enough, from the shadow's excess beyond the outline (see
+        :func:`_shadow_excess`). None: no shadow ratio known yet, or no shadow beyond the body.
         """
-        if tpl.heading_sum == 0:
+        if tpl.heading_sum == 0 or tpl.fg_count < 5:
             return None
-        coverage, shadow = self._shadow_maps(tpl)
-        if shadow is None:
+        k = self.shadow_ratio_estimate()
+        if k is None:
             return None
-        ex = _shadow_excess(coverage >= 0.5, shadow, int(round(self.edge_slack_px)))
-        if ex is None:
-            return None
-        vx, vy = ex[1] - ex[0], ex[3] - ex[2]
-        if np.hypot(vx, vy) < 1.0:
-            return None
+        n = tpl.fg_count
+        cached = tpl.vote
+        # while frames come, measured again once the maps have a quarter more frames (at least 10)
+        fresh = cached is not None and cached[1] == k and (n == cached[0] or (not self._settled and n < cached[0] + max(10, cached[0] // 4)))
+        if fresh:
+            return cached[2]
+        # the body without the capture's sun (which these votes decide): its sides are where the band begins
+        body = self._estimate_body(tpl, 0.0 if self._moved(tpl) else None, sun_known=False)
+        coverage = tpl.fg_sum / n
+        si, sb = tpl.follow[0] / n, tpl.follow[1] / n
+        gain = _ground_gain(si, sb, coverage)
+        ratio = si / np.maximum(gain * sb, 4.0)
+        found = None if body.frames == 0 else shadow_band_direction(ratio, body, (tpl.cx, tpl.cy), k, self.shadow_band, self._band_rim_px)
+        if found is not None:
+            vx, vy = found[0]
+        else:
+            # no band deep enough to slant (a small car on a coarse plate): the excess of the shadow the masks
+            # took in over each side's opposite, along the body's axes only
+            coverage, shadow = self._shadow_maps(tpl)
+            ex = None if shadow is None else _shadow_excess(coverage >= 0.5, shadow, int(round(self.edge_slack_px)))
+            vx, vy = (0.0, 0.0) if ex is None else (ex[1] - ex[0], ex[3] - ex[2])
+            if np.hypot(vx, vy) < 1.0:
+                tpl.vote = (n, k, None, False)
+                return None
         ca, sa = np.cos(np.angle(tpl.heading_sum)), np.sin(np.angle(tpl.heading_sum))
         v = np.array([ca * vx - sa * vy, sa * vx + ca * vy])
-        return v / np.linalg.norm(v)
+        tpl.vote = (n, k, v / np.linalg.norm(v), found is not None)
+        return tpl.vote[2]
 
     def shadow_direction(self, min_tracks: int = 2, min_agreement: float = 0.6) -> np.ndarray | None:
         """Unit plate vector from a vehicle towards its cast shadow, voted over every track (None: no consensus).
 
-        Each track with a shadow beyond its outline votes with the direction of its
-        shadow's excess (see :func:`_shadow_excess`); the sun is one for the whole
-        capture, so the votes agree where they are shadows, and a vehicle's own dark
-        paint, which may lie on any side, does not carry the vote. At least
-        ``min_tracks`` tracks must vote. Where all their votes disagree, those of
-        the tracks that moved decide, one of them enough: the ground slid under
-        those, so what held still was body (see :func:`_holds_still`), while a
-        standing dark car's shadow-like paint reaches across its body and its vote
-        may point anywhere.
+        Each track with a shadow beyond its outline votes with the direction its
+        shadow's band slants to (see :func:`shadow_band_direction`), or, where no band
+        is deep enough, with its shadow's excess along its axes (see
+        :func:`_shadow_excess`); once ``min_tracks`` bands slant, only those vote. The
+        sun is one for the whole capture, so the votes agree where they are shadows,
+        and a vehicle's own dark paint, which may lie on any side, does not carry the
+        vote. At least ``min_tracks`` tracks must vote. Where all their votes
+        disagree, those of the tracks that moved decide, one of them enough: the
+        ground slid under those, so what held still was body (see
+        :func:`_holds_still`), while a standing dark car's shadow-like paint reaches
+        across its body and its vote may point anywhere. Where they agree, the votes
+        more than 30 degrees off their mean leave it (if at least half of them, and
+        two, stay).
         """
         if self._sun[0] == self._learned:
             return self._sun[1]
-        moving, standing = [], []
+        moving, standing, slanted = [], [], []
         if self.shadow_ratio_estimate() is not None:
             for tpl in list(self._templates.values()) + list(self._retired.values()):
                 if tpl.fg_count < 5 or tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
                     continue
                 v = self._shadow_vote(tpl)
                 if v is not None:
-                    (moving if self._moved(tpl) else standing).append(v)
+                    moved = self._moved(tpl)
+                    (moving if moved else standing).append(v)
+                    vote = getattr(tpl, "vote", None)
+                    if vote is None or vote[3]:
+                        slanted.append((v, moved))
+        if len(slanted) >= min_tracks:
+            # enough bands slant to give the sun off the bodies' axes: the excess votes, snapped to them, stay out
+            moving, standing = [v for v, m in slanted if m], [v for v, m in slanted if not m]
         sun = None
         if len(moving) + len(standing) >= min_tracks:
             # where all the votes disagree, those of the tracks that moved decide
@@ -1167,9 +1207,111 @@ class OrientedBoxFitter:
                 mean = np.mean(votes, axis=0) if votes else np.zeros(2)
                 if np.linalg.norm(mean) >= min_agreement:
                     sun = mean / np.linalg.norm(mean)
+                    # a vote far off the consensus (a body whose outline was misjudged) leaves it
+                    near = [v for v in votes if v @ sun >= np.cos(np.deg2rad(30.0))]
+                    if len(near) >= max(2, len(votes) // 2):
+                        mean = np.mean(near, axis=0)
+                        sun = mean / np.linalg.norm(mean)
                     break
         self._sun = (self._learned, sun)
         return sun
+
+
+def shadow_band_direction(
+    ratio: np.ndarray, body: BodyGeometry, centre: tuple[float, float], k: float, band: float, rim_px: float = 3.0,
+    step: float = 0.5, min_depth_px: float = 2.0,
+) -> tuple[np.ndarray, float] | None:
+    """Direction from a body towards its cast shadow, from the slant of the shadow's band beyond the body.
+
+    The shadow of a box-shaped body on flat ground is the body's footprint swept
+    along the sun's offset ``d`` (its convex hull with the footprint moved by ``d``).
+    Beyond a side of the footprint, the band it leaves at lateral depth ``t``
+    (``0 < t < d_lat``) reaches from one end's corner, moved ``t d_lon / d_lat``
+    along, to the other end moved the whole ``d_lon``: the band's midpoint drifts
+    along the body by ``d_lon / (2 d_lat)`` per unit of depth, whatever the body's
+    length, its height and where exactly its ends are. The same holds beyond an end
+    with the roles swapped. So the direction of ``d`` is read off the drift of the
+    deepest band's midpoint, over lines a pixel and a half clear of the body: a dark
+    part of the body left outside it (a windscreen at a truck's nose) adds depth at
+    an end but no drift, and an error in where an end lies moves every midpoint alike.
+
+    A line counts when at least half the body's extent on it is shadow (soft: 1 at
+    the ratio ``k + band``, 0 at ``1 - band``; nothing darker than ``k - 2 band``,
+    which no shadow of this capture is, and only what joins the body's outline), and
+    the band is the run of such lines from the body.
+
+    Args:
+        ratio: ``(h, w)`` mean image over mean background (the ground's gain divided out).
+        body: the body in the map's frame, its centre at ``centre + body.offset_px`` (column, row).
+        k: the capture's shadow ratio; band: the half-width of its shadow band.
+        rim_px: the width of the band's soft outer rim (the penumbra): the lines there are not fitted
+            (at most the outer quarter of the band's lines).
+        step: sampling step along the lines, pixels.
+        min_depth_px: the least depth of a band that gives a direction (and the least depth fitted).
+    Returns:
+        ``(unit (2,) direction in the map's pixel frame (column, row), the band's depth in px)``,
+        or None when no band of that depth is found.
+    """
+    r = np.asarray(ratio, np.float64)
+    mc, mr = centre[0] + float(body.offset_px[0]), centre[1] + float(body.offset_px[1])
+    ca, sa = np.cos(body.angle_rad), np.sin(body.angle_rad)
+    length, width = float(body.length_px), float(body.width_px)
+    if length < 4 or width < 4:
+        return None
+    x0, x1, y0, y1 = -0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width
+    # shadow membership, only what joins the body's outline
+    s = np.clip((1.0 - band - r) / max((1.0 - band) - (k + band), 1e-6), 0.0, 1.0)
+    s[r < k - 2.0 * band] = 0.0
+    rc, cc_all = np.indices(r.shape)
+    pa, pc = ca * (cc_all - mc) + sa * (rc - mr), -sa * (cc_all - mc) + ca * (rc - mr)
+    inside = (pa >= x0) & (pa <= x1) & (pc >= y0) & (pc <= y1)
+    ring = (pa >= x0 - 2) & (pa <= x1 + 2) & (pc >= y0 - 2) & (pc <= y1 + 2) & ~inside
+    dark = (s >= 0.5) & ~inside
+    _, dl = cv2.connectedComponents(dark.astype(np.uint8), connectivity=4)
+    touch = np.unique(dl[ring & dark])
+    joined = cv2.dilate(np.isin(dl, touch[touch > 0]).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    s = np.where(joined & ~inside, s, 0.0).astype(np.float32)
+    reach = 0.5 * max(length, width)
+    xs = np.arange(x0 - reach, x1 + reach + step, step)
+    ys = np.arange(y0 - reach, y1 + reach + step, step)
+    X, Y = np.meshgrid(xs, ys)
+    mapx = (mc + ca * X - sa * Y).astype(np.float32)
+    mapy = (mr + sa * X + ca * Y).astype(np.float32)
+    a = cv2.remap(s, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    best = None
+    # (lines across the band, positions along each line, where the body's edge is, which way is outward, axis)
+    for lines_t, pos, edge, sign, extent, side in (
+        (ys, xs, y1, +1, length, True), (ys, xs, y0, -1, length, True),
+        (xs, ys, x1, +1, width, False), (xs, ys, x0, -1, width, False),
+    ):  # fmt: skip
+        depth = sign * (lines_t - edge)
+        order = np.argsort(depth)
+        sel = order[depth[order] >= 1.5]
+        prof = a[sel] if side else a[:, sel].T  # (lines, positions)
+        mass = prof.sum(axis=1) * step
+        on = mass >= 0.5 * extent
+        run = int(np.argmin(on)) if not on.all() else on.size
+        if run * step < min_depth_px:
+            continue
+        # the band's outer rim (the penumbra, where its corners fade first) and the lines the body's own
+        # blurred edge reaches into are left out of the fit
+        rim = min(rim_px, 0.25 * run * step)  # a shallow band keeps three quarters of its lines
+        use = np.arange(max(int(round(min_depth_px / step)), run - int(round(rim / step))))
+        use = use[depth[sel[use]] >= 2.5]
+        if use.size < 3:
+            continue
+        t = depth[sel[use]]
+        mid = (prof[use] * pos[None, :]).sum(axis=1) / np.maximum(prof[use].sum(axis=1), 1e-9)
+        drift = float(np.polyfit(t, mid, 1)[0])
+        d = (run * step + 1.5, drift, sign, side)
+        if best is None or d[0] > best[0]:
+            best = d
+    if best is None:
+        return None
+    deep, drift, sign, side = best
+    v_body = np.array([2.0 * drift, float(sign)]) if side else np.array([float(sign), 2.0 * drift])
+    v = np.array([ca * v_body[0] - sa * v_body[1], sa * v_body[0] + ca * v_body[1]])
+    return v / np.linalg.norm(v), float(deep)
 
 
 def _sun_sides(heading_rad: float, sun: np.ndarray, min_share: float = 0.15) -> tuple[bool, bool, bool, bool]:

@@ -934,3 +934,71 @@ def test_the_shadow_ratio_is_the_shadows_peak_not_the_rise_of_lit_ground_at_the_
     # with no shadow in the capture the lit ground's rise is no shadow ratio
     fitter._shadow_hist[:] = np.round(np.where(r < 0.6, 1500.0, h)).astype(np.int64)
     assert fitter.shadow_ratio_estimate() is None
+
+
+def _shadow_scene(angle_deg: float, sun_deg: float, offset_px: float, L=60.0, W=24.0, size=(140, 180), k=0.5, glass_px=0.0, rng=None):
+    """A ratio map (mean image / background): lit ground 1, a light body, its box shadow swept along the sun.
+
+    The shadow is the hull of the footprint and the footprint moved ``offset_px`` towards
+    ``sun_deg`` (map angle), drawn at ratio ``k`` and blurred like a penumbra; ``glass_px``
+    adds a windscreen as dark as the shadow at the body's front, inside its outline.
+    Returns ``(ratio, BodyGeometry of the body without the glass, centre)``.
+    """
+    h, w = size
+    c = np.array([w / 2.0, h / 2.0])
+    a = np.deg2rad(angle_deg)
+    ax, ay = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+    foot = np.array([c + sx * L / 2 * ax + sy * W / 2 * ay for sx, sy in ((1, 1), (1, -1), (-1, -1), (-1, 1))])
+    d = offset_px * np.array([np.cos(np.deg2rad(sun_deg)), np.sin(np.deg2rad(sun_deg))])
+    hull = cv2.convexHull(np.concatenate([foot, foot + d]).astype(np.float32))
+    S = 8  # drawn at 8x and averaged down: sub-pixel edges
+    big = np.ones((h * S, w * S), np.float32)
+    cv2.fillConvexPoly(big, np.round((hull.reshape(-1, 2) + 0.5) * S - 0.5).astype(np.int32), k)
+    cv2.fillConvexPoly(big, np.round((foot + 0.5) * S - 0.5).astype(np.int32), 1.6)
+    ratio = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
+    ratio = cv2.GaussianBlur(ratio, (0, 0), 1.0)
+    front = L / 2
+    if glass_px > 0:  # the glass at the nose: the body's outline as the fitter may judge it ends behind it
+        rr, cc = np.indices((h, w))
+        along, across = (cc - c[0]) * ax[0] + (rr - c[1]) * ax[1], (cc - c[0]) * ay[0] + (rr - c[1]) * ay[1]
+        ratio[(along > L / 2 - glass_px) & (along < L / 2) & (np.abs(across) < W / 2 - 1)] = 0.42
+        front = L / 2 - glass_px
+    if rng is not None:
+        ratio = ratio + rng.normal(0, 0.02, ratio.shape)
+    mid = 0.5 * (front - L / 2)
+    body = BodyGeometry(mid * ax + c - [(w - 1) / 2.0, (h - 1) / 2.0], float(a), front + L / 2, W, 30)
+    return ratio.astype(np.float64), body, ((w - 1) / 2.0, (h - 1) / 2.0)
+
+
+def _angle_between(v, deg):
+    return abs(np.degrees(np.angle(np.exp(1j * (np.arctan2(v[1], v[0]) - np.deg2rad(deg))))))
+
+
+@pytest.mark.parametrize("angle_deg, sun_deg", [(0.0, 80.0), (0.0, 100.0), (12.0, -70.0), (-30.0, 10.0), (90.0, 200.0), (45.0, 45.0 + 155.0)])
+def test_the_shadow_band_gives_the_sun_off_the_body_axes(angle_deg, sun_deg):
+    from truebox.generator.extract.fit import shadow_band_direction
+
+    # a sun 10-25 degrees off a body's side or end: the band on that side is as deep as the shadow's
+    # offset across it; its slant, not its depth, tells how far the sun leans along the body
+    ratio, body, centre = _shadow_scene(angle_deg, sun_deg, 14.0, rng=np.random.default_rng(3))
+    v, depth = shadow_band_direction(ratio, body, centre, 0.5, 0.1)
+    assert _angle_between(v, sun_deg) < 3.0, (v, sun_deg)
+    assert 8.0 < depth < 16.0
+
+
+def test_a_dark_windscreen_at_the_nose_does_not_turn_the_sun_towards_the_front():
+    from truebox.generator.extract.fit import shadow_band_direction
+
+    # a truck in a sun from its side: its windscreen, as dark as the shadow, lies beyond the outline the
+    # masks and shadow cut gave it; the side band is deeper than the glass and its slant keeps the sun
+    ratio, body, centre = _shadow_scene(0.0, 95.0, 16.0, L=110.0, W=28.0, size=(120, 200), glass_px=7.0)
+    v, depth = shadow_band_direction(ratio, body, centre, 0.5, 0.1)
+    assert _angle_between(v, 95.0) < 3.0, v
+    assert depth > 12.0  # the side band's, not the glass's 7 px
+
+
+def test_no_shadow_band_gives_no_direction():
+    from truebox.generator.extract.fit import shadow_band_direction
+
+    ratio, body, centre = _shadow_scene(20.0, 60.0, 0.0)
+    assert shadow_band_direction(ratio, body, centre, 0.5, 0.1) is None

@@ -439,7 +439,8 @@ def test_run_extract_writes_tracks_and_summary(tmp_path):
 def test_extract_summary_gives_the_capture_sun_on_the_ground(synth_capture_small, tmp_path):
     # the mcity capture: a truck and a car in the sun. extract.json tells where their shadows lie, on the
     # ground (X east, Y north); the renderer's own sun is in the truth's metadata. A plate direction read
-    # with v up is about 48 degrees off here, the vote's sign turned 180
+    # with v up is about 48 degrees off here, the vote's sign turned 180. The votes come from the slant of
+    # each shadow's band (about 1.5 degrees off here); the shadows' excess over the outline gave 10.5
     import json
 
     from truebox.generator.extract.pipeline import run_extract
@@ -450,7 +451,7 @@ def test_extract_summary_gives_the_capture_sun_on_the_ground(synth_capture_small
     e, n = json.loads(pq.read_schema(synth_capture_small.parent / "truth.parquet").metadata[b"truebox.synth.shadow_offset_per_m"])
     assert shadow["ratio"] is not None and 0.3 < shadow["ratio"] < 0.7
     off = np.angle(np.exp(1j * (np.deg2rad(shadow["azimuth_deg"]) - np.arctan2(n, e))))
-    assert abs(np.degrees(off)) < 20.0, (shadow, e, n)
+    assert abs(np.degrees(off)) < 5.0, (shadow, e, n)
     assert abs(np.hypot(*shadow["direction_plate"]) - 1.0) < 1e-3
 
 
