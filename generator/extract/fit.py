@@ -876,7 +876,8 @@ class OrientedBoxFitter:
             return tpl
         views = tpl.body_view
         if views is None or tpl.fg_count - views[0] >= self.mask_refine_at[0]:
-            views = tpl.body_view = (tpl.fg_count, self._estimate_body(tpl), self._shadow_vote(tpl), {})
+            body = self._estimate_body(tpl)
+            views = tpl.body_view = (tpl.fg_count, body, self._shadow_vote(tpl, body), {})
         body = views[1]
         if body.frames == 0:
             return tpl
@@ -1124,13 +1125,16 @@ class OrientedBoxFitter:
             return np.zeros(coverage.shape, bool)
         return _ground_rim(tpl.follow, tpl.fg_count, coverage, self._rim_depth_px(), colour=tpl.colour_sum)
 
-    def _shadow_vote(self, tpl: _Template) -> np.ndarray | None:
+    def _shadow_vote(self, tpl: _Template, body: BodyGeometry | None = None) -> np.ndarray | None:
         """Unit plate vector from one track's body towards its cast shadow (see :func:`shadow_band_direction`).
 
         Read off the mean image over the mean background under the template
         (the ground's gain divided out) over the frames of its map; where no band
         is deep enough, from the shadow's excess beyond the outline (see
         :func:`_shadow_excess`). None: no shadow ratio known yet, or no shadow beyond the body.
+        ``body``: the body just estimated on these maps, if any; while frames come, the one
+        the template's turned view holds serves as well (the band begins beyond its sides),
+        else the body is estimated without the capture's sun (which these votes decide).
         """
         if tpl.heading_sum == 0 or tpl.fg_count < 5:
             return None
@@ -1143,8 +1147,14 @@ class OrientedBoxFitter:
         fresh = cached is not None and cached[1] == k and (n == cached[0] or (not self._settled and n < cached[0] + max(10, cached[0] // 4)))
         if fresh:
             return cached[2]
-        # the body without the capture's sun (which these votes decide): its sides are where the band begins
-        body = self._estimate_body(tpl, 0.0 if self._moved(tpl) else None, sun_known=False)
+        view = tpl.body_view
+        if body is None and not self._settled and view is not None and view[0] >= 0.8 * n and view[1].frames > 0:
+            body = view[1]
+        if body is None:
+            moved = self._moved(tpl)
+            if not moved and not self._settled:
+                return None  # a standing body's axis needs its mirror line (costly): it votes on the final estimates
+            body = self._estimate_body(tpl, 0.0 if moved else None, sun_known=False)
         coverage = tpl.fg_sum / n
         si, sb = tpl.follow[0] / n, tpl.follow[1] / n
         gain = _ground_gain(si, sb, coverage)
@@ -1186,10 +1196,10 @@ class OrientedBoxFitter:
         if self._sun[0] == self._learned:
             return self._sun[1]
         moving, standing, slanted = [], [], []
-        if self.shadow_ratio_estimate() is not None:
-            for tpl in list(self._templates.values()) + list(self._retired.values()):
-                if tpl.fg_count < 5 or tpl.turned > np.deg2rad(self.max_shadow_turn_deg):
-                    continue
+        voters = [t for t in list(self._templates.values()) + list(self._retired.values())
+                  if t.fg_count >= 5 and t.turned <= np.deg2rad(self.max_shadow_turn_deg)]  # fmt: skip
+        if self.shadow_ratio_estimate() is not None and len(voters) >= min_tracks:
+            for tpl in voters:
                 v = self._shadow_vote(tpl)
                 if v is not None:
                     moved = self._moved(tpl)
