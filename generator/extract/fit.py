@@ -1204,8 +1204,7 @@ class OrientedBoxFitter:
                 if v is not None:
                     moved = self._moved(tpl)
                     (moving if moved else standing).append(v)
-                    vote = getattr(tpl, "vote", None)
-                    if vote is None or vote[3]:
+                    if tpl.vote[3]:
                         slanted.append((v, moved))
         if len(slanted) >= min_tracks:
             # enough bands slant to give the sun off the bodies' axes: the excess votes, snapped to them, stay out
@@ -1241,9 +1240,10 @@ def shadow_band_direction(
     along the body by ``d_lon / (2 d_lat)`` per unit of depth, whatever the body's
     length, its height and where exactly its ends are. The same holds beyond an end
     with the roles swapped. So the direction of ``d`` is read off the drift of the
-    deepest band's midpoint, over lines a pixel and a half clear of the body: a dark
-    part of the body left outside it (a windscreen at a truck's nose) adds depth at
-    an end but no drift, and an error in where an end lies moves every midpoint alike.
+    deepest band's midpoint (the band counted from 1.5 px off the body, its drift
+    fitted from 2.5 px, past the body's own blurred edge): a dark part of the body
+    left outside it (a windscreen at a truck's nose) adds depth at an end but no
+    drift, and an error in where an end lies moves every midpoint alike.
 
     A line counts when at least half the body's extent on it is shadow (soft: 1 at
     the ratio ``k + band``, 0 at ``1 - band``; nothing darker than ``k - 2 band``,

@@ -763,7 +763,8 @@ def test_a_standing_dark_car_does_not_outvote_a_moving_vehicle_on_the_sun():
 
     def track(tid, travel, vote):
         votes[tid] = np.asarray(vote, float)
-        return SimpleNamespace(tid=tid, fg_count=30, turned=0.0, travel=travel)
+        # (frames, shadow ratio, vote, read off a band's slant) as the fitter's own vote caches it
+        return SimpleNamespace(tid=tid, fg_count=30, turned=0.0, travel=travel, vote=(30, 0.5, votes[tid], True))
 
     def sun(*tracks):
         fitter._templates = {t.tid: t for t in tracks}
