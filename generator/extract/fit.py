@@ -270,6 +270,9 @@ class _Template:
         self.body_view: tuple | None = None
         # (fg_count, shadow ratio, unit vote or None, whether from a band's slant) of OrientedBoxFitter._shadow_vote
         self.vote: tuple | None = None
+        # (fg_count, ground-like pixels, their ratio s, mean background) of OrientedBoxFitter._on_learned_ground
+        self.ground_like: tuple | None = None
+        self.on_changed_ground = False  # a view of it without its ground pixels whose ground changed
         self.turned = 0.0  # how far (radians) the template turned over its confident frames
         self.heading_sum = 0j  # sum of exp(i * plate angle) over the frames in the coverage map
         self.start: np.ndarray | None = None  # plate centre at the first frame of the coverage map
@@ -323,6 +326,7 @@ class _Template:
         self.chip_heading = -self.chip_heading
         self.body_view = None
         self.vote = None
+        self.ground_like = None
         self._build()
 
     def affine(self, center: np.ndarray, angle: float) -> np.ndarray:
@@ -399,6 +403,10 @@ class OrientedBoxFitter:
         turned_view_deg: a vehicle turned further than this from the heading its
             template's chip was cut at is aligned without the body sides its cast
             shadow may lie on (see :meth:`_body_view`).
+        ground_change: grey levels by which the ground under a template pixel that
+            showed ground or cast shadow may differ from the ground it was learned on
+            before the pixel is left out of a frame's alignment (see
+            :meth:`_on_learned_ground`; 0: never).
     """
 
     def __init__(
@@ -443,6 +451,7 @@ class OrientedBoxFitter:
         edge_slack_m: float = 0.4,
         align_pixels: int = 6000,
         turned_view_deg: float = 3.0,
+        ground_change: float = 12.0,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -481,6 +490,7 @@ class OrientedBoxFitter:
         self.max_shadow_turn_deg = float(max_shadow_turn_deg)
         self.align_pixels = int(align_pixels)
         self.turned_view_deg = float(turned_view_deg)
+        self.ground_change = float(ground_change)
         # how far inside a mask's edge a shadow band may start (the detector grows its masks in metres)
         self.edge_slack_px = max(4.0, edge_slack_m * px_per_m) if px_per_m else 4.0
         # a cast shadow's soft outer rim: penumbra and blur, about a quarter metre where the resolution is known
@@ -592,6 +602,7 @@ class OrientedBoxFitter:
                 c0, f0 = start[0], start[1]  # the pose the template was cut at
             f0 = self._within_slip(f0, priors.velocity_pxps[k], tpl.coarse.width_px)
             atpl = self._body_view(tpl, float(_angle_of(f0)))
+            atpl = self._on_learned_ground(atpl, tpl, bg, c0, float(_angle_of(f0)))
             res = self._align(gray, atpl, c0, float(_angle_of(f0)), valid_mask)
             if res is None or res[2] < self.min_score or res[3] < self.min_inliers:
                 # lost for now (hidden, or gone): its blobs' pieces must not start new tracks
@@ -600,8 +611,8 @@ class OrientedBoxFitter:
             c, a, score, inliers, truncated = res
             if bg is not None and self._like_background(gray, bg, tpl, c, a):
                 continue  # the vehicle has gone and the alignment sits on the plate
-            if inliers < self.occluded_inliers and not self._agrees(c, a, c0, float(_angle_of(f0)), tpl):
-                # a partly hidden vehicle, or one on striped ground, may slide or turn along what pulls it:
+            if (inliers < self.occluded_inliers or atpl.on_changed_ground) and not self._agrees(c, a, c0, float(_angle_of(f0)), tpl):
+                # a partly hidden vehicle, or one on striped ground (its ground pixels left out), may slide or turn along what pulls it:
                 # align again at held headings within the turn the motion allows of the predicted one
                 # (the track's last turn rate), and trust it only where the motion allows
                 a0 = float(_angle_of(f0))
@@ -740,7 +751,6 @@ class OrientedBoxFitter:
         a = float(angle)
         srr, scc, sidx = tpl.srr, tpl.scc, tpl.sflat
         wts_prev = np.ones(srr.size)
-        rr, cc, idx = tpl.rr, tpl.cc, tpl.flat
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         radius = 0.5 * max(tpl.w, tpl.h)
         for lev in tpl.levels:
@@ -782,9 +792,18 @@ class OrientedBoxFitter:
                     return None
                 if abs(dp[0]) + abs(dp[1]) + abs(dp[2]) * radius < (self.coarse_tolerance_px if lev.sigma > 0 else self.tolerance_px):
                     break
+        scored = self._score(gray, tpl, c, a, valid_mask)
+        if scored is None:
+            return None
+        return (c, a) + scored
+
+    def _score(self, gray, tpl: _Template, c, a: float, valid_mask):
+        """NCC, inlier fraction and truncation of ``tpl`` aligned at ``(c, a)`` (None: too little of it in view)."""
+        H, W = gray.shape
+        rr, cc, idx = tpl.rr, tpl.cc, tpl.flat
         A = tpl.affine(c, a)
         self._canvas.need(A, (tpl.w, tpl.h))
-        warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+        warped = cv2.warpAffine(gray, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         ok = self._inside(A, tpl, rr, cc, (H, W), valid_mask)
         if ok.sum() < 0.25 * ok.size:
             return None
@@ -802,7 +821,7 @@ class OrientedBoxFitter:
         ncc = float(np.mean(xi * tn))
         inliers = float(inl.mean() * ok.mean())
         truncated = bool(ok.mean() < 0.999)
-        return c, a, max(0.0, min(1.0, ncc)), inliers, truncated
+        return max(0.0, min(1.0, ncc)), inliers, truncated
 
     def _within_slip(self, forward: np.ndarray, velocity: np.ndarray, width_px: float) -> np.ndarray:
         """A predicted forward no further than ``max_slip_deg`` from the axis of the track's motion.
@@ -907,6 +926,53 @@ class OrientedBoxFitter:
                 view._build()
             views[3][key] = view
         return views[3][key]
+
+    def _on_learned_ground(self, view: _Template, tpl: _Template, bg, center, angle: float) -> _Template:
+        """The template ``view`` to align at a pose, without its ground pixels whose ground changed.
+
+        A template pixel that showed ground, or the cast shadow on it, over its frames
+        (``image = s * background``, ``s`` a shadow's ratio up to a lit ground's, see
+        :func:`_ground_like`) holds the ground it was learned on: a plain road's grey.
+        Where the vehicle now stands on other ground (a zebra crossing, a stop line,
+        a patch), that pixel reads the new ground, and its gradients pull the
+        alignment along that ground's edges: a car whose shadow and rim of road slid
+        onto a crossing's stripes turned 2 deg off. Such a pixel is left out of this
+        frame's alignment, its score and its inliers where the background under it at
+        the predicted pose differs from its mean over the learned frames by more than
+        ``ground_change`` grey levels (scaled by ``s``: the change the pixel sees).
+        Over plain ground a body part as dark as a shadow looks the same (a dark car),
+        and is left out too where the new ground lies under it; lighter body parts
+        are kept whatever lies under them. The view aligns only the unblurred level
+        (a blurred level spreads the new ground over the rest), and the fitter trusts
+        it, like a partly hidden vehicle's, only near the motion's prediction. Not
+        before the template has ``mask_refine_at[0]`` frames (what ground a pixel
+        showed is not known yet).
+        """
+        if self.ground_change <= 0 or bg is None or tpl.fg_count < self.mask_refine_at[0]:
+            return view
+        cached = tpl.ground_like
+        if cached is None or cached[0] != tpl.fg_count:
+            lo = self.shadow_ratio[0]
+            like, s, mb = _ground_like(tpl.follow, tpl.fg_count, self.background_tolerance, (lo, 2.0 - self.shadow_ratio[1]))
+            cached = tpl.ground_like = (tpl.fg_count, like, s, mb)
+        _, like, s, mb = cached
+        like = like & view.mask
+        if not like.any():
+            return view
+        A = tpl.affine(center, angle)
+        back = cv2.warpAffine(bg, A, (tpl.w, tpl.h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        changed = like & (s * np.abs(back.astype(np.float64) - mb) > self.ground_change)
+        if not changed.any():
+            return view
+        keep = view.mask & ~changed
+        if keep.sum() < max(20, 0.25 * view.mask.sum()):
+            return view
+        out = copy.copy(view)
+        out.mask = keep
+        out.sigmas = tuple(sg for sg in view.sigmas if sg == 0) or (0.0,)  # a blurred level spreads the new ground over the rest
+        out.on_changed_ground = True
+        out._build()
+        return out
 
     def _agrees(self, c, a, c_pred, a_pred, tpl: _Template) -> bool:
         """Whether an alignment stays near the motion prediction (for a partly hidden vehicle)."""
@@ -1514,6 +1580,27 @@ def _follows_ground(sums: np.ndarray, n: int, min_std: float, min_corr: float) -
     ratio = si / np.maximum(sb, 1.0)
     scaled = (corr >= min_corr) & (np.abs(slope - ratio) <= 0.35 * ratio)
     return (var_b >= min_std**2) & (scaled | (corr >= 0.5 * (1.0 + min_corr) + 0.1))
+
+
+def _ground_like(sums: np.ndarray, n: int, tolerance: float, ratios: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Template pixels whose brightness was a fixed share of the ground's under them: ground, or shadow on it.
+
+    Fits ``image = s * background`` through the origin over the ``n`` frames; a
+    pixel is ground-like where ``s`` lies within ``ratios`` (a shadow's ratio up to
+    a lit ground's) and the fit's residual is within ``tolerance`` grey levels (rms).
+    Over plain ground a body part of such a brightness passes too (nothing tells
+    them apart there); over ground that varied, only ground and shadow do.
+
+    Args:
+        sums: ``(5, h, w)`` per-pixel sums over ``n`` frames (see :func:`_follows_ground`).
+    Returns:
+        ``(like, s, mean_background)``, each ``(h, w)``.
+    """
+    si, sb, sii, sbb, sib = sums / max(n, 1)
+    s = sib / np.maximum(sbb, 1e-9)
+    residual = np.maximum(sii - s * sib, 0.0)  # mean of (i - s b)^2 at the least-squares s
+    like = (s >= ratios[0]) & (s <= ratios[1]) & (residual <= tolerance**2)
+    return like, s, sb
 
 
 def _holds_still(sums: np.ndarray, n: int, min_swing: float, margin: float = 1.5) -> np.ndarray:

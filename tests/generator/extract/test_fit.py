@@ -1003,3 +1003,72 @@ def test_no_shadow_band_gives_no_direction():
 
     ratio, body, centre = _shadow_scene(20.0, 60.0, 0.0)
     assert shadow_band_direction(ratio, body, centre, 0.5, 0.1) is None
+
+
+def test_ground_pixels_of_a_template_are_left_out_where_the_vehicle_drove_onto_other_ground():
+    """A car learned over a plain road with its shadow and a rim of road in its mask, now with a zebra crossing under its front half."""
+    rng = np.random.default_rng(11)
+    H, W = 160, 220
+    L, Wd, sun = 60.0, 26.0, np.array([0.0, 9.0])  # plate px from the body to its cast shadow
+    body = textured(rng, H, W, amp=6.0, base=75.0)  # a dark car
+    body[H // 2 - 8 : H // 2 + 8, W // 2 + 8 : W // 2 + 18] -= 30.0  # its windscreen
+    body[H // 2 - 3 : H // 2 + 3, W // 2 - 25 : W // 2 + 25] += 100.0  # a light roof stripe
+
+    def frame(c, a, plate):
+        m = rect_mask(H, W, c, a, L, Wd)
+        s = rect_mask(H, W, c + sun, a, L, Wd)
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
+        tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        img = m * tex + (1 - m) * plate * (1 - 0.5 * s) + rng.normal(0, 1.0, (H, W))
+        return to_gray(np.clip(img, 0, 255).astype(np.uint8)), (m >= 0.5) | (s >= 0.5)
+
+    road = textured(rng, H, W, amp=1.5, base=110.0)
+    crossing = road.copy()
+    rows = np.arange(H)[:, None] + np.zeros((1, W))
+    cols = np.zeros((H, 1)) + np.arange(W)[None]
+    crossing[((rows // 5) % 2 == 0) & (cols >= 112)] = 225.0  # white stripes along the car's axis, under its front half
+    c0 = np.array([110.0, 80.0])
+    g0, blob0 = frame(c0, 0.0, road)
+    chip_w, chip_h = 91, 61
+    probe = _Template(np.zeros((chip_h, chip_w), np.float32), np.ones((chip_h, chip_w), bool), BodyGeometry(np.zeros(2), 0.0, L, Wd, 0), ())
+    A = probe.affine(c0, 0.0)
+    chip = cv2.warpAffine(g0, A, (chip_w, chip_h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    grown = cv2.dilate(blob0.astype(np.uint8), np.ones((5, 5), np.uint8))  # the masks grew a rim of road round it
+    mask = cv2.warpAffine(grown, A, (chip_w, chip_h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) > 0
+    fitter = OrientedBoxFitter()
+    fitter.fit(g0, one_blob(blob0, 0))  # no prior: nothing aligned, the frame's canvas is set
+    tpl = _Template(chip, mask, BodyGeometry(np.zeros(2), 0.0, L + 8, Wd + 8, 0), fitter.sigmas)
+    # what the learning frames saw, driving along the plain road
+    n = fitter.mask_refine_at[0]
+    for k in range(n):
+        c = c0 + [2.0 * k - n, 0.0]
+        g, _ = frame(c, 0.0, road)
+        Ak = tpl.affine(c, 0.0)
+        im = cv2.warpAffine(g, Ak, (chip_w, chip_h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP).astype(np.float64)
+        bk = cv2.warpAffine(road.astype(np.float32), Ak, (chip_w, chip_h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP).astype(np.float64)
+        tpl.follow += np.stack([im, bk, im * im, bk * bk, im * bk])
+    tpl.fg_count = n - 1
+    assert fitter._on_learned_ground(tpl, tpl, crossing.astype(np.float32), c0, 0.0) is tpl  # too few frames to know its ground
+    tpl.fg_count = n
+    # on the road it was learned on, the template stays whole
+    g, _ = frame(c0, 0.0, road)
+    assert fitter._on_learned_ground(tpl, tpl, road.astype(np.float32), c0, 0.0) is tpl
+    a_true, c_true = np.deg2rad(0.5), c0 + [1.2, -0.7]
+    g, _ = frame(c_true, a_true, crossing)
+    view = fitter._on_learned_ground(tpl, tpl, crossing.astype(np.float32), c0, 0.0)
+    assert view is not tpl and view.on_changed_ground
+    left = tpl.mask & ~view.mask
+    # ground and shadow are left out where the stripes lie; of the body only what looked like
+    # a shadow on the plain road (a dark car's paint): nothing lighter than the road
+    on_body = rect_mask(chip_h, chip_w, np.array([tpl.cx, tpl.cy]), 0.0, L - 2, Wd - 2) >= 0.5
+    paint = on_body & (chip > 1.1 * 110.0)
+    assert left.sum() > 100 and paint.sum() > 100 and not (left & paint).any()
+    assert not left[:, : int(tpl.cx) - 3].any()
+    full = fitter._align(g, tpl, c0, 0.0, None)
+    got = fitter._align(g, view, c0, 0.0, None)
+    full_deg, got_deg = abs(np.rad2deg(full[1] - a_true)), abs(np.rad2deg(got[1] - a_true))
+    full_px, got_px = np.linalg.norm(full[0] - c_true), np.linalg.norm(got[0] - c_true)
+    assert got_deg < 0.25 and got_px < 0.15, (got_deg, got_px)
+    # the whole template's shadow and rim read the stripes and pull it off
+    assert full_deg > 2 * got_deg and full_px > 2 * got_px, (full_deg, got_deg, full_px, got_px)
