@@ -407,6 +407,9 @@ class OrientedBoxFitter:
             showed ground or cast shadow may differ from the ground it was learned on
             before the pixel is left out of a frame's alignment (see
             :meth:`_on_learned_ground`; 0: never).
+        map_step_m: the body's maps are resampled on its axes every this many metres
+            (at least a quarter pixel; 0, or no ``px_per_m``: a quarter pixel), see
+            :func:`body_from_coverage`.
     """
 
     def __init__(
@@ -452,6 +455,7 @@ class OrientedBoxFitter:
         align_pixels: int = 6000,
         turned_view_deg: float = 3.0,
         ground_change: float = 12.0,
+        map_step_m: float = 1.0 / 60.0,
     ):
         self.margin_px = int(margin_px)
         self.sigmas = tuple(float(s) for s in sigmas)
@@ -491,6 +495,8 @@ class OrientedBoxFitter:
         self.align_pixels = int(align_pixels)
         self.turned_view_deg = float(turned_view_deg)
         self.ground_change = float(ground_change)
+        # the body maps' resampling step: a sixtieth of a metre where the resolution is known, at least a quarter pixel
+        self.map_step_px = max(0.25, float(map_step_m) * px_per_m) if px_per_m and map_step_m > 0 else 0.25
         # how far inside a mask's edge a shadow band may start (the detector grows its masks in metres)
         self.edge_slack_px = max(4.0, edge_slack_m * px_per_m) if px_per_m else 4.0
         # a cast shadow's soft outer rim: penumbra and blur, about a quarter metre where the resolution is known
@@ -1142,7 +1148,7 @@ class OrientedBoxFitter:
             motion = (still, _follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr))
         body = body_from_coverage(coverage, angle_rad, tpl.chip, search_px=max(4.0, 0.5 * self.edge_slack_px), shadow=shadow,
                                   shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim, edge_blur_px=blur, stood=not moved,
-                                  motion=motion)  # fmt: skip
+                                  motion=motion, step_px=self.map_step_px)  # fmt: skip
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
@@ -1717,6 +1723,7 @@ def body_from_coverage(
     edge_blur_px: float | None = None,
     stood: bool = False,
     motion: tuple[np.ndarray, np.ndarray] | None = None,
+    step_px: float = 0.25,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -1765,6 +1772,9 @@ def body_from_coverage(
             steps say, and the mirror line is not searched when both sides are witnessed.
             Without ``shadow`` a side is taken only with its opposite side: the masks'
             edge there may hold a shadow no map tells apart.
+        step_px: the map is resampled on the body's axes every this many pixels (a
+            quarter pixel at 1280x720; on a finer plate the same share of a metre
+            holds the same detail at a ninth of the samples for three times the pixels).
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1801,7 +1811,8 @@ def body_from_coverage(
         angle -= np.sign(angle) * np.pi / 2
     # resample the map on axis-aligned lines through the centroid
     h, w = m.shape
-    step = 0.25
+    step = float(step_px)
+    gap = max(1, int(round(0.5 / step)))  # half a pixel: a rim run's pauses
     half_l, half_w = 0.5 * w + 2, 0.5 * h + 2
     xs = np.arange(-half_l, half_l + step, step)
     ys = np.arange(-half_w, half_w + step, step)
@@ -1851,7 +1862,7 @@ def body_from_coverage(
             if shadow is not None:
                 aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
     if rim is not None:
-        aligned = _trim_ground_ends(aligned, _resampled(rim, mapx, mapy), edge_slack_px / step, trimmed)
+        aligned = _trim_ground_ends(aligned, _resampled(rim, mapx, mapy), edge_slack_px / step, trimmed, gap=gap)
     inward = trimmed
     rows_on = aligned.max(axis=1) >= 0.5
     cols_on = aligned.max(axis=0) >= 0.5
@@ -1888,7 +1899,7 @@ def body_from_coverage(
         py = img[:, xsel].mean(axis=1)
         deep, reach, out = [None, None], [search_px, search_px], [search_px, search_px]
         if edge_blur_px is not None and rim is not None:
-            depth = _side_rim_depths(aligned >= 0.5, _resampled(rim, mapx, mapy), 2) * step
+            depth = _side_rim_depths(aligned >= 0.5, _resampled(rim, mapx, mapy), gap) * step
             for i in range(2):
                 if not inward[2 + i]:
                     # past a side's plain-ground rim the body begins: its edge is looked for that deep even
@@ -2199,7 +2210,9 @@ def _edge_near(
     no further than that on the body's side of ``at`` (None: ``search``);
     ``max_outward`` the same on the other side.
     """
-    g = np.abs(np.gradient(cv2.GaussianBlur(profile.reshape(1, -1).astype(np.float32), (0, 0), 1.5).ravel()))
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.25
+    # blurred by 0.375 px whatever the sampling (1.5 samples at a quarter pixel), the gradient per quarter pixel
+    g = np.abs(np.gradient(cv2.GaussianBlur(profile.reshape(1, -1).astype(np.float32), (0, 0), max(0.375 / dt, 0.5)).ravel()))
     near = np.abs(t - at) <= search
     if inward_only:
         near &= inside * (t - at) >= -1.0
@@ -2211,7 +2224,9 @@ def _edge_near(
     if sel.size < 3:
         return at
     i = sel[np.argmax(g[sel])]
-    if i in (sel[0], sel[-1]) or g[i] < max(2.0 * np.median(g), 0.1 * g.max()) + 1e-6:
+    # a maximum on the window's last sample is a peak only where the gradient falls beyond it (else it rises on outside)
+    at_end = (i == sel[0] and (i == 0 or g[i - 1] >= g[i])) or (i == sel[-1] and (i == g.size - 1 or g[i + 1] >= g[i]))
+    if at_end or g[i] < max(2.0 * np.median(g), 0.1 * g.max()) + 1e-6:
         return at  # no clear edge inside the window (the body's own steps are ten times stronger)
     off = _peak_offset(g[i - 1], g[i], g[i + 1])
     return float(t[i] + off * (t[1] - t[0]))

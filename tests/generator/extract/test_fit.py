@@ -49,6 +49,32 @@ def test_body_from_soft_coverage_is_sub_pixel():
     assert body.length_px == pytest.approx(80.0, abs=0.2) and body.width_px == pytest.approx(33.0, abs=0.2)
 
 
+@pytest.mark.parametrize("step_px", [0.25, 0.5, 0.75])
+def test_body_from_coverage_is_the_same_at_a_coarser_resampling(step_px):
+    """A fine plate's maps are resampled at a coarser step: the body, its edges in the image and its shadow cut stay put."""
+    h, w, c, a = 90, 170, np.array([86.4, 44.7]), np.deg2rad(-0.8)
+    cov = rect_mask(h, w, c, a, 120.0, 48.0)
+    shadow_cov = rect_mask(h, w, c + [0.0, 9.0], a, 120.0, 48.0)
+    grown = np.maximum(cv2.dilate(cov, np.ones((7, 7), np.float32)), shadow_cov)  # masks grown past the body, with its shadow
+    shadow = (shadow_cov >= 0.5) & (cov < 0.5)
+    image = (60.0 + 120.0 * cov - 40.0 * (shadow_cov * (1 - cov))).astype(np.float32)
+    image = cv2.GaussianBlur(image, (0, 0), 1.0)
+    body = body_from_coverage(grown, a, image, search_px=6.0, shadow=shadow, edge_slack_px=6.0, step_px=step_px)
+    assert body.length_px == pytest.approx(120.0, abs=0.3) and body.width_px == pytest.approx(48.0, abs=0.3)
+    centre = body.offset_px
+    assert centre == pytest.approx(c, abs=0.2)
+
+
+def test_an_edge_on_the_search_windows_last_sample_counts_where_the_gradient_falls_beyond_it():
+    from truebox.generator.extract.fit import _edge_near
+
+    t = np.arange(-20.0, 20.0, 0.25)
+    step = 1.0 / (1.0 + np.exp(-(t - 3.0) / 0.4))  # an edge 3 px from where the search starts
+    assert _edge_near(t, 100.0 * step, 0.0, 3.0) == pytest.approx(3.0, abs=0.1)  # its peak on the window's end
+    ramp = 100.0 / (1.0 + np.exp(-(t - 5.0) / 0.4))  # an edge beyond the window: the gradient still rises at its end
+    assert _edge_near(t, ramp, 0.0, 3.0) == 0.0
+
+
 def test_merge_fragments_joins_a_cut_vehicle_but_not_two_side_by_side():
     whole = rect_mask(80, 120, np.array([60.0, 40.0]), 0.0, 70.0, 28.0) >= 0.5
     cut = whole.copy()
