@@ -281,6 +281,17 @@ class _Template:
 
     def _build(self) -> None:
         chip = (self.sum / self.count).astype(np.float32)
+        self.chip = chip
+        # each level's (blurred) chip and its gradients, for this mask and for any subset of it
+        self._grads = {}
+        for s in self.sigmas:
+            t = cv2.GaussianBlur(chip, (0, 0), s) if s > 0 else chip
+            gy, gx = np.gradient(t.astype(np.float64))
+            self._grads[s] = (t, gx, gy)
+        self._index()
+
+    def _index(self) -> None:
+        """The alignment's pixels and levels for the current ``mask`` and ``sigmas`` (from ``_grads``)."""
         rr, cc = np.nonzero(self.mask)
         self.rr, self.cc, self.flat = rr, cc, rr * self.w + cc
         # the alignment reads every pixel of the mask, or of a regular sub-grid of it when
@@ -293,16 +304,30 @@ class _Template:
         xy = np.stack([scc - self.cx, srr - self.cy], axis=1).astype(np.float64)
         levels = []
         for s in self.sigmas:
-            t = cv2.GaussianBlur(chip, (0, 0), s) if s > 0 else chip
+            t, gx, gy = self._grads[s]
             vals = t[rr, cc].astype(np.float64)
             mu, sd = vals.mean(), vals.std() + 1e-6
-            tn_img = (t - mu) / sd
-            gy, gx = np.gradient(tn_img.astype(np.float64))
-            gxs, gys = gx[srr, scc], gy[srr, scc]
+            # normalised over the mask: (t - mu) / sd, whose gradient is t's over sd
+            gxs, gys = gx[srr, scc] / sd, gy[srr, scc] / sd
             sdi = np.stack([gxs, gys, -xy[:, 1] * gxs + xy[:, 0] * gys])
-            levels.append(_Level(s, tn_img[srr, scc], sdi))
+            levels.append(_Level(s, (t[srr, scc].astype(np.float64) - mu) / sd, sdi))
         self.levels = levels
-        self.chip = chip
+
+    def view(self, mask: np.ndarray, sigmas: tuple[float, ...] | None = None) -> "_Template":
+        """A copy aligned on ``mask`` (a subset of this one's) and ``sigmas`` (a subset of its levels), sharing the rest."""
+        out = copy.copy(self)
+        out.mask = mask
+        if sigmas is not None:
+            out.sigmas = sigmas
+            missing = [s for s in sigmas if s not in self._grads]
+            if missing:  # a level this one does not align on: its gradients from the chip
+                out._grads = dict(self._grads)
+                for s in missing:
+                    t = cv2.GaussianBlur(self.chip, (0, 0), s) if s > 0 else self.chip
+                    gy, gx = np.gradient(t.astype(np.float64))
+                    out._grads[s] = (t, gx, gy)
+        out._index()
+        return out
 
     def add_appearance(self, chip: np.ndarray) -> None:
         self.sum += chip
@@ -744,7 +769,7 @@ class OrientedBoxFitter:
     def _retire(self, tid: int) -> None:
         """Keep only what the size estimate needs of a finished track's template."""
         tpl = self._templates.pop(tid)
-        tpl.levels, tpl.sum = [], None
+        tpl.levels, tpl.sum, tpl._grads = [], None, {}
         self._retired[tid] = tpl
 
     def _align(self, gray, tpl: _Template, center, angle, valid_mask, fix_angle: bool = False):
@@ -926,10 +951,7 @@ class OrientedBoxFitter:
                     keep &= off <= 0
             view = tpl
             if keep.sum() >= 20:
-                view = copy.copy(tpl)
-                view.mask = keep
-                view.sigmas = tuple(s for s in tpl.sigmas if s == 0) or (0.0,)
-                view._build()
+                view = tpl.view(keep, tuple(s for s in tpl.sigmas if s == 0) or (0.0,))
             views[3][key] = view
         return views[3][key]
 
@@ -973,11 +995,8 @@ class OrientedBoxFitter:
         keep = view.mask & ~changed
         if keep.sum() < max(20, 0.25 * view.mask.sum()):
             return view
-        out = copy.copy(view)
-        out.mask = keep
-        out.sigmas = tuple(sg for sg in view.sigmas if sg == 0) or (0.0,)  # a blurred level spreads the new ground over the rest
+        out = view.view(keep, tuple(sg for sg in view.sigmas if sg == 0) or (0.0,))  # a blurred level spreads the new ground over the rest
         out.on_changed_ground = True
-        out._build()
         return out
 
     def _agrees(self, c, a, c_pred, a_pred, tpl: _Template) -> bool:

@@ -1098,3 +1098,25 @@ def test_ground_pixels_of_a_template_are_left_out_where_the_vehicle_drove_onto_o
     assert got_deg < 0.25 and got_px < 0.15, (got_deg, got_px)
     # the whole template's shadow and rim read the stripes and pull it off
     assert full_deg > 2 * got_deg and full_px > 2 * got_px, (full_deg, got_deg, full_px, got_px)
+
+
+def test_a_template_view_on_part_of_its_mask_aligns_as_a_template_cut_with_that_mask():
+    """A view shares its template's gradients: its levels equal those of a template built anew on the smaller mask."""
+    rng = np.random.default_rng(12)
+    chip = textured(rng, 41, 81, amp=30.0, base=120.0).astype(np.float32)
+    mask = np.ones(chip.shape, bool)
+    part = mask.copy()
+    part[:, 50:] = False
+    body = BodyGeometry(np.zeros(2), 0.0, 60, 26, 0)
+    for max_pixels in (0, 500):  # every pixel; a sub-grid
+        tpl = _Template(chip, mask, body, (2.0, 0.0), max_pixels)
+        view = tpl.view(part, (0.0,))
+        fresh = _Template(chip, part, body, (0.0,), max_pixels)
+        assert view.mask is part and tpl.mask is mask and len(tpl.levels) == 2
+        assert np.array_equal(view.srr, fresh.srr) and np.array_equal(view.scc, fresh.scc)
+        assert len(view.levels) == 1 and view.levels[0].sigma == 0.0
+        np.testing.assert_allclose(view.levels[0].tn, fresh.levels[0].tn, atol=1e-9)
+        np.testing.assert_allclose(view.levels[0].sd_t, fresh.levels[0].sd_t, atol=1e-9)
+    # a level the template does not align on comes from its chip
+    coarse = _Template(chip, mask, body, (0.0,)).view(part, (2.0,))
+    np.testing.assert_allclose(coarse.levels[0].tn, _Template(chip, part, body, (2.0,)).levels[0].tn, atol=1e-9)
