@@ -2230,7 +2230,7 @@ def _edge_near(
     ``max_outward`` the same on the other side.
     """
     dt = float(t[1] - t[0]) if t.size > 1 else 0.25
-    # blurred by 0.375 px whatever the sampling (1.5 samples at a quarter pixel), the gradient per quarter pixel
+    # blurred by 0.375 px whatever the sampling (1.5 samples at a quarter pixel); the thresholds below are relative
     g = np.abs(np.gradient(cv2.GaussianBlur(profile.reshape(1, -1).astype(np.float32), (0, 0), max(0.375 / dt, 0.5)).ravel()))
     near = np.abs(t - at) <= search
     if inward_only:
