@@ -1791,9 +1791,10 @@ def body_from_coverage(
             steps say, and the mirror line is not searched when both sides are witnessed.
             Without ``shadow`` a side is taken only with its opposite side: the masks'
             edge there may hold a shadow no map tells apart.
-        step_px: the map is resampled on the body's axes every this many pixels (a
-            quarter pixel at 1280x720; on a finer plate the same share of a metre
-            holds the same detail at a ninth of the samples for three times the pixels).
+        step_px: the map is resampled on the body's axes every this many pixels (the
+            fitter passes a sixtieth of a metre, at least a quarter pixel: a quarter
+            pixel on a 12 px/m plate, 0.6 px on a 36 px/m 4K plate, about a sixth of
+            the samples a quarter pixel would take there).
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),

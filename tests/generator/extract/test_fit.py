@@ -599,6 +599,21 @@ def test_ground_the_masks_grew_over_at_an_end_is_cleared_but_a_deeper_grey_part_
     assert np.array_equal(_trim_ground_ends(cov, rim, slack=8.0, trimmed=(False, True, False, False)), cov)
 
 
+def _shadowed_frame(body, plate, c, a, L, Wd, sun, rng):
+    """``body``'s texture as an ``L`` x ``Wd`` px box at pose ``(c, a)`` on ``plate``, its cast shadow the footprint moved by ``sun`` (half the light).
+
+    Returns the grey frame (1 grey level of noise) and the blob's mask (body and shadow).
+    """
+    H, W = plate.shape
+    m = rect_mask(H, W, c, a, L, Wd)
+    s = rect_mask(H, W, c + sun, a, L, Wd)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
+    tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    img = m * tex + (1 - m) * plate * (1 - 0.5 * s) + rng.normal(0, 1.0, (H, W))
+    return to_gray(np.clip(img, 0, 255).astype(np.uint8)), (m >= 0.5) | (s >= 0.5)
+
+
 def test_turned_vehicle_is_aligned_without_the_shadow_its_template_holds():
     """A template cut with the cast shadow on its right: 30 degrees of turn later the shadow lies elsewhere round the body."""
     rng = np.random.default_rng(6)
@@ -609,13 +624,7 @@ def test_turned_vehicle_is_aligned_without_the_shadow_its_template_holds():
     L, Wd, sun = 60.0, 26.0, np.array([0.0, 8.0])  # plate px from the body to its cast shadow
 
     def frame(c, a):
-        m = rect_mask(H, W, c, a, L, Wd)
-        s = rect_mask(H, W, c + sun, a, L, Wd)
-        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-        A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
-        tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        img = m * tex + (1 - m) * plate * (1 - 0.5 * s) + rng.normal(0, 1.0, (H, W))
-        return to_gray(np.clip(img, 0, 255).astype(np.uint8)), (m >= 0.5) | (s >= 0.5)
+        return _shadowed_frame(body, plate, c, a, L, Wd, sun, rng)
 
     c0 = np.array([110.0, 80.0])
     g0, blob0 = frame(c0, 0.0)
@@ -1041,13 +1050,7 @@ def test_ground_pixels_of_a_template_are_left_out_where_the_vehicle_drove_onto_o
     body[H // 2 - 3 : H // 2 + 3, W // 2 - 25 : W // 2 + 25] += 100.0  # a light roof stripe
 
     def frame(c, a, plate):
-        m = rect_mask(H, W, c, a, L, Wd)
-        s = rect_mask(H, W, c + sun, a, L, Wd)
-        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-        A = np.hstack([R.T, (np.array([W / 2, H / 2]) - R.T @ c)[:, None]])
-        tex = cv2.warpAffine(body, A, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        img = m * tex + (1 - m) * plate * (1 - 0.5 * s) + rng.normal(0, 1.0, (H, W))
-        return to_gray(np.clip(img, 0, 255).astype(np.uint8)), (m >= 0.5) | (s >= 0.5)
+        return _shadowed_frame(body, plate, c, a, L, Wd, sun, rng)
 
     road = textured(rng, H, W, amp=1.5, base=110.0)
     crossing = road.copy()
