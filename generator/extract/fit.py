@@ -273,7 +273,6 @@ class _Template:
         # (fg_count, ground-like pixels, their ratio s, mean background) of OrientedBoxFitter._on_learned_ground
         self.ground_like: tuple | None = None
         self.on_changed_ground = False  # a view of it without its ground pixels whose ground changed
-        self.weights: np.ndarray | None = None  # (h, w) each pixel's weight in the alignment (None: all 1)
         self.turned = 0.0  # how far (radians) the template turned over its confident frames
         self.heading_sum = 0j  # sum of exp(i * plate angle) over the frames in the coverage map
         self.start: np.ndarray | None = None  # plate centre at the first frame of the coverage map
@@ -429,8 +428,6 @@ class OrientedBoxFitter:
         turned_view_deg: a vehicle turned further than this from the heading its
             template's chip was cut at is aligned without the body sides its cast
             shadow may lie on (see :meth:`_body_view`).
-        shaded_ramp_px: in such a view, how far inside a shaded side the pixels'
-            weight grows from 0 to 1.
         ground_change: grey levels by which the ground under a template pixel that
             showed ground or cast shadow may differ from the ground it was learned on
             before the pixel is left out of a frame's alignment (see
@@ -482,7 +479,6 @@ class OrientedBoxFitter:
         edge_slack_m: float = 0.4,
         align_pixels: int = 6000,
         turned_view_deg: float = 3.0,
-        shaded_ramp_px: float = 4.0,
         ground_change: float = 12.0,
         map_step_m: float = 1.0 / 60.0,
     ):
@@ -523,7 +519,6 @@ class OrientedBoxFitter:
         self.max_shadow_turn_deg = float(max_shadow_turn_deg)
         self.align_pixels = int(align_pixels)
         self.turned_view_deg = float(turned_view_deg)
-        self.shaded_ramp_px = float(shaded_ramp_px)
         self.ground_change = float(ground_change)
         # the body maps' resampling step: a sixtieth of a metre where the resolution is known, at least a quarter pixel
         self.map_step_px = max(0.25, float(map_step_m) * px_per_m) if px_per_m and map_step_m > 0 else 0.25
@@ -787,7 +782,6 @@ class OrientedBoxFitter:
         a = float(angle)
         srr, scc, sidx = tpl.srr, tpl.scc, tpl.sflat
         wts_prev = np.ones(srr.size)
-        prior = tpl.weights[srr, scc] if tpl.weights is not None else 1.0
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         radius = 0.5 * max(tpl.w, tpl.h)
         for lev in tpl.levels:
@@ -805,7 +799,7 @@ class OrientedBoxFitter:
                     map_u = (A[0, 0] * scc + A[0, 1] * srr + A[0, 2]).astype(np.float32)[None]
                     map_v = (A[1, 0] * scc + A[1, 1] * srr + A[1, 2]).astype(np.float32)[None]
                     vals = cv2.remap(gray, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0].astype(np.float64)
-                wn = wts_prev * ok * prior
+                wn = wts_prev * ok
                 sw = max(wn.sum(), 1e-9)
                 mu = np.dot(wn, vals) / sw
                 vals -= mu
@@ -813,7 +807,7 @@ class OrientedBoxFitter:
                 e = vals / sd - lev.tn
                 ae = np.abs(e)
                 # Huber weights: 1 inside the threshold, threshold / |e| outside it
-                wts = np.minimum(self.huber / np.maximum(ae, 1e-12), 1.0) * ok * prior
+                wts = np.minimum(self.huber / np.maximum(ae, 1e-12), 1.0) * ok
                 wts_prev = (ae <= 3.0 * self.huber).astype(np.float64)
                 rows = lev.sd_t[:2] if fix_angle else lev.sd_t
                 try:
@@ -916,13 +910,10 @@ class OrientedBoxFitter:
         vehicle turns, the shadow (one sun) swings round the body, and its old
         place in the chip pulls the alignment round too (a turning car over-rotates).
         Past ``turned_view_deg`` from that heading, and once the body is known, the
-        alignment leaves out the template pixels beyond each body side a shadow may
-        lie on, at the chip's heading or at this one: their gradients read a shadow
-        the image no longer has there, or miss one it has now. Inside such a side the
-        pixels' weight grows from 0 at the side to 1 at ``shaded_ramp_px`` in (the
-        side's blur and the body estimate's uncertainty): a hard cut a little inside
-        it made the result step by up to 0.9 deg whenever a new body estimate moved
-        the cut by a fraction of a pixel. The lit sides keep their outline. The sun is the capture's (see
+        alignment leaves out the template pixels beyond, or within 2 px of, each body
+        side a shadow may lie on, at the chip's heading or at this one: their
+        gradients read a shadow the image no longer has there, or miss one it has
+        now. The lit sides keep their outline. The sun is the capture's (see
         :meth:`shadow_direction`), else this track's own shadow's; with neither,
         no shadow is known to move and the whole template is aligned.
         Only the unblurred level is aligned: a blurred level spreads the old shadow
@@ -953,18 +944,14 @@ class OrientedBoxFitter:
             px, py = cc - tpl.cx - body.offset_px[0], rr - tpl.cy - body.offset_px[1]
             ca, sa = np.cos(body.angle_rad), np.sin(body.angle_rad)
             along, across = ca * px + sa * py, -sa * px + ca * py
-            half = 0.5 * body.length_px, 0.5 * body.width_px
+            reach = 0.5 * body.length_px - 2.0, 0.5 * body.width_px - 2.0
             keep = tpl.mask.copy()
-            weights = np.ones(tpl.mask.shape)
-            ramp = max(self.shaded_ramp_px, 1e-6)
-            for side, inside in zip(shaded, (along + half[0], half[0] - along, across + half[1], half[1] - across)):
+            for side, off in zip(shaded, (-along - reach[0], along - reach[0], -across - reach[1], across - reach[1])):
                 if side:
-                    keep &= inside > 0
-                    weights = np.minimum(weights, np.clip(inside / ramp, 0.0, 1.0))
+                    keep &= off <= 0
             view = tpl
             if keep.sum() >= 20:
                 view = tpl.view(keep, tuple(s for s in tpl.sigmas if s == 0) or (0.0,))
-                view.weights = weights
             views[3][key] = view
         return views[3][key]
 

@@ -614,8 +614,8 @@ def _shadowed_frame(body, plate, c, a, L, Wd, sun, rng):
     return to_gray(np.clip(img, 0, 255).astype(np.uint8)), (m >= 0.5) | (s >= 0.5)
 
 
-def _turned_scene(**fitter_kwargs):
-    """A car cut into a template with its cast shadow on its right, its body known; ``frame(c, a)`` renders it at a pose."""
+def test_turned_vehicle_is_aligned_without_the_shadow_its_template_holds():
+    """A template cut with the cast shadow on its right: 30 degrees of turn later the shadow lies elsewhere round the body."""
     rng = np.random.default_rng(6)
     H, W = 160, 220
     plate = textured(rng, H, W, amp=1.5, base=120.0)
@@ -633,19 +633,13 @@ def _turned_scene(**fitter_kwargs):
     A = probe.affine(c0, 0.0)
     chip = cv2.warpAffine(g0, A, (chip_w, chip_h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
     mask = cv2.warpAffine(blob0.astype(np.uint8), A, (chip_w, chip_h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP) > 0
-    fitter = OrientedBoxFitter(**fitter_kwargs)
+    fitter = OrientedBoxFitter()
     fitter.fit(g0, one_blob(blob0, 0))  # no prior: nothing aligned, the frame's canvas is set
     tpl = _Template(chip, mask, BodyGeometry(np.zeros(2), 0.0, L + 8, Wd + 8, 0), fitter.sigmas)
     tpl.chip_heading, tpl.fg_count = np.exp(0j), fitter.mask_refine_at[0]
     known = BodyGeometry(np.zeros(2), 0.0, L, Wd, tpl.fg_count)  # the body, as its coverage gives it
     fitter._estimate_body = lambda t, angle_rad=None: known
     fitter.shadow_direction = lambda: sun / np.linalg.norm(sun)
-    return fitter, tpl, frame, c0, (L, Wd)
-
-
-def test_turned_vehicle_is_aligned_without_the_shadow_its_template_holds():
-    """A template cut with the cast shadow on its right: 30 degrees of turn later the shadow lies elsewhere round the body."""
-    fitter, tpl, frame, c0, _ = _turned_scene()
     assert fitter._body_view(tpl, np.deg2rad(2.0)) is tpl  # hardly turned: the whole template
     for deg in (30.0, -30.0):
         a = np.deg2rad(deg)
@@ -660,34 +654,6 @@ def test_turned_vehicle_is_aligned_without_the_shadow_its_template_holds():
         assert got_deg < 0.12 and got_px < 0.15, (deg, got_deg, got_px)
         # the old shadow in the whole template pulls it off by more than twice that
         assert full_deg > 2 * got_deg and full_px > 2 * got_px, (deg, full_deg, full_px)
-
-
-def test_a_turned_views_pixels_weigh_in_from_zero_at_a_shaded_side_to_one_a_ramp_inside():
-    """The weights ramp over ``shaded_ramp_px`` inside the sides a shadow may lie on, and the alignment reads them."""
-    fitter, tpl, frame, c0, (L, Wd) = _turned_scene(shaded_ramp_px=4.0)
-    a = np.deg2rad(30.0)
-    view = fitter._body_view(tpl, a)
-    assert view is not tpl and view.weights is not None
-    w = view.weights[view.mask]
-    rr, cc = np.nonzero(view.mask)
-    # depth inside the body's nearest side (the body is centred on the chip, along its x axis)
-    depth = np.minimum(L / 2 - np.abs(cc - tpl.cx), Wd / 2 - np.abs(rr - tpl.cy))
-    assert np.all((w >= 0) & (w <= 1)) and (w == 1).mean() > 0.5
-    ramp = (w > 0) & (w < 1)
-    assert ramp.sum() > 20 and np.all(depth[ramp] < 4.0 + 0.5)  # below 1 only near a (shaded) side
-    assert np.all(w[depth >= 4.5] == 1.0)
-    # the alignment reads them: what lies under pixels of weight 0 does not move the result
-    g, _ = frame(c0 + [1.0, -0.5], a)
-    zeroed = view.view(view.mask)
-    zeroed.weights = np.where(np.arange(tpl.w)[None] < tpl.cx, 0.0, 1.0) * np.ones((tpl.h, 1))
-    vv, uu = np.mgrid[0 : g.shape[0], 0 : g.shape[1]]
-    x = np.cos(a) * (uu - c0[0]) + np.sin(a) * (vv - c0[1])  # along the template's x axis, from its centre
-    spoilt = np.where(x < -4.0, np.clip(g.astype(np.float64) + 60.0 * np.sin(uu / 2.0), 0, 255), g).astype(g.dtype)
-    same, moved = fitter._align(g, zeroed, c0, a, None), fitter._align(spoilt, zeroed, c0, a, None)
-    assert np.allclose(same[0], moved[0], atol=1e-9) and abs(same[1] - moved[1]) < 1e-12
-    whole = view.view(view.mask)
-    whole.weights = None
-    assert abs(fitter._align(g, whole, c0, a, None)[1] - fitter._align(spoilt, whole, c0, a, None)[1]) > 1e-4
 
 
 def test_holds_still_marks_a_dark_body_part_over_textured_ground_but_not_its_shadow():
