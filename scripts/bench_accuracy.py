@@ -16,19 +16,24 @@ frame and prints, side by side:
   ``cv2.matchTemplate(TM_CCOEFF_NORMED)``, 360 degrees in 1 degree steps inside the
   detection box, template cut at the true pose: the baseline's best case), on a
   sample of vehicle-frames, with both methods' errors on that sample. The ratio is
-  printed twice: in wall time (the fitter's inside the run, where it waits for a core
-  while decoding and detection run beside it on the same cores; the search's in a
-  pass of its own) and in CPU time (each one's own thread: both run on one thread,
-  OpenCV's masked matchTemplate and the fitter's small-window calls alike).
+  printed three times: in wall time (the fitter's inside the run, where it waits for a
+  core and for the interpreter lock while decoding and detection run beside it on the
+  same cores; the search's in a pass of its own), in CPU time (each one's own thread:
+  both run on one thread, OpenCV's masked matchTemplate and the fitter's small-window
+  calls alike), and in wall time alone: the fitter's calls of the first
+  ``--replay-frames`` frames (their inputs kept during the run) made again on a new
+  fitter with nothing else running, as the search is timed; the replay must give the
+  run's boxes, and says so.
 
 Usage:
     python scripts/bench_accuracy.py [--scenarios mcity random replay] [--size 1920 1080]
-        [--seconds 4] [--fps 30] [--baseline-samples 40] [--cache /tmp/truebox-bench]
+        [--seconds 4] [--fps 30] [--baseline-samples 40] [--replay-frames 90] [--cache /tmp/truebox-bench]
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import time
 from pathlib import Path
@@ -255,22 +260,81 @@ def baseline(spec, tru, n_samples: int, rng: np.random.Generator) -> dict:
 class _TimedFitter(OrientedBoxFitter):
     """The fitter, timing every call (wall time, and the CPU time of its thread) and counting the boxes it returns.
 
-    The wall time includes waiting for a core while the decoding, registration and
-    detection threads run beside the fitter; the thread's CPU time is the fitter's
-    own work.
+    The wall time includes waiting for a core (and for Python's interpreter lock)
+    while the decoding, registration and detection threads run beside the fitter;
+    the thread's CPU time is the fitter's own work. The calls of the first
+    ``record`` frames are kept (the frame's lazy plate image as it stood at the
+    call) so that :func:`replay_alone` can time the same work with nothing else
+    running, as the paper's search is timed.
     """
 
     seconds = 0.0
     cpu_seconds = 0.0
     boxes = 0
+    record = 0
+    calls: list = []
+    init: tuple = ((), {})
+    recorded = [0.0, 0.0, 0]  # wall s, CPU s, boxes of the recorded fit calls, in the run
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        _TimedFitter.init = (args, kwargs)
 
     def fit(self, *args, **kwargs):
+        keep = sum(1 for c in _TimedFitter.calls if c[0] == "fit") < _TimedFitter.record
+        if keep:
+            # a lazy plate image caches what it resampled: keep it as the run's call found it
+            image = args[0] if isinstance(args[0], np.ndarray) else copy.copy(args[0])
+            call = ["fit", (image,) + tuple(args[1:]), dict(kwargs), None]
         t0, c0 = time.perf_counter(), time.thread_time()
         out = super().fit(*args, **kwargs)
-        _TimedFitter.seconds += time.perf_counter() - t0
-        _TimedFitter.cpu_seconds += time.thread_time() - c0
+        dt, dc = time.perf_counter() - t0, time.thread_time() - c0
+        _TimedFitter.seconds += dt
+        _TimedFitter.cpu_seconds += dc
         _TimedFitter.boxes += len(out)
+        if keep:
+            call[3] = out.center_px.copy()
+            _TimedFitter.calls.append(call)
+            r = _TimedFitter.recorded
+            r[0], r[1], r[2] = r[0] + dt, r[1] + dc, r[2] + len(out)
         return out
+
+    def rotate_template(self, track_id: int) -> None:
+        if sum(1 for c in _TimedFitter.calls if c[0] == "fit") <= _TimedFitter.record:
+            _TimedFitter.calls.append(["rotate_template", (track_id,), {}, None])
+        super().rotate_template(track_id)
+
+    @classmethod
+    def reset(cls, record: int) -> None:
+        cls.seconds, cls.cpu_seconds, cls.boxes = 0.0, 0.0, 0
+        cls.record, cls.calls, cls.recorded = record, [], [0.0, 0.0, 0]
+
+
+def replay_alone() -> dict:
+    """The recorded fit calls again, on a new fitter with nothing else running: wall seconds per box.
+
+    The same inputs in the same order give the same boxes (checked: ``same_boxes``).
+    """
+    calls, (args, kwargs) = _TimedFitter.calls, _TimedFitter.init
+    if not calls:
+        return {}
+    fitter = OrientedBoxFitter(*args, **kwargs)
+    secs, cpu, boxes, same = 0.0, 0.0, 0, True
+    for name, a, kw, centres in calls:
+        if name != "fit":
+            getattr(fitter, name)(*a, **kw)
+            continue
+        t0, c0 = time.perf_counter(), time.thread_time()
+        out = fitter.fit(*a, **kw)
+        secs += time.perf_counter() - t0
+        cpu += time.thread_time() - c0
+        boxes += len(out)
+        same = same and out.center_px.shape == centres.shape and bool(np.allclose(out.center_px, centres, atol=1e-6))
+    run_wall, run_cpu, run_boxes = _TimedFitter.recorded
+    _TimedFitter.calls = []
+    n = max(boxes, 1)
+    return {"frames": sum(1 for c in calls if c[0] == "fit"), "s_per_box": secs / n, "cpu_s_per_box": cpu / n,
+            "run_s_per_box": run_wall / max(run_boxes, 1), "run_cpu_s_per_box": run_cpu / max(run_boxes, 1), "same_boxes": same}  # fmt: skip
 
 
 def main() -> int:
@@ -281,6 +345,7 @@ def main() -> int:
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--seed", type=int, nargs="+", default=[5], help="one capture per scenario and seed; with several, a summary over all follows")
     ap.add_argument("--baseline-samples", type=int, default=30)
+    ap.add_argument("--replay-frames", type=int, default=90, help="frames whose fitter calls are timed again alone (0: none)")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/truebox-bench"))
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = ap.parse_args()
@@ -294,7 +359,7 @@ def main() -> int:
         spec_path = render(sc, args.cache, args.size, args.seconds, args.fps, seed)
         spec = load_spec(spec_path)
         dec, dec_cores = decode_fps(spec.drone.video)
-        _TimedFitter.seconds, _TimedFitter.cpu_seconds, _TimedFitter.boxes = 0.0, 0.0, 0
+        _TimedFitter.reset(args.replay_frames)
         out = spec_path.parent / "extract"
         t0, c0 = time.perf_counter(), time.process_time()
         tracks = run_extract(spec, out, progress=False)
@@ -316,7 +381,10 @@ def main() -> int:
         res["fitter_ms_per_frame"] = 1e3 * _TimedFitter.seconds / max(n_frames, 1)
         res["fitter_s_per_box"] = _TimedFitter.seconds / max(_TimedFitter.boxes, 1)
         res["fitter_cpu_s_per_box"] = _TimedFitter.cpu_seconds / max(_TimedFitter.boxes, 1)
+        res["alone"] = replay_alone()
         res["baseline"] = baseline(spec, tru, args.baseline_samples, rng)
+        if res["baseline"] and res["alone"]:
+            res["fitter_alone_speedup_vs_paper"] = res["baseline"]["seconds_per_vehicle_frame"] / max(res["alone"]["s_per_box"], 1e-12)
         if res["baseline"]:
             res["fitter_speedup_vs_paper"] = res["baseline"]["seconds_per_vehicle_frame"] / max(res["fitter_s_per_box"], 1e-12)
             res["fitter_cpu_speedup_vs_paper"] = res["baseline"]["cpu_seconds_per_vehicle_frame"] / max(res["fitter_cpu_s_per_box"], 1e-12)
@@ -366,6 +434,14 @@ def print_result(sc: str, spec_path: Path, r: dict) -> None:
         # against the paper's search timed in a pass of its own; CPU: each one's own work (one thread each)
         row("fitter speed-up vs paper", r["fitter_speedup_vs_paper"], target=">=50")
         row("  the same in CPU time", r["fitter_cpu_speedup_vs_paper"], target=">=50")
+    a = r.get("alone") or {}
+    if a:
+        # the first frames' fitter calls replayed with nothing else running, timed in wall time like the paper's search
+        row("fitter alone ms / veh-frame", 1e3 * a["s_per_box"], 1e3 * b["seconds_per_vehicle_frame"] if b else "")
+        row(f"  in the run, same {a['frames']} frames", 1e3 * a["run_s_per_box"])
+        row("  alone: same boxes as the run", "yes" if a["same_boxes"] else "NO")
+    if "fitter_alone_speedup_vs_paper" in r:
+        row("fitter alone speed-up", r["fitter_alone_speedup_vs_paper"], target=">=50")
 
 
 def print_summary(results: dict) -> None:
@@ -373,7 +449,8 @@ def print_summary(results: dict) -> None:
     keys = [("recall", "recall", min), ("precision", "precision", min), ("pos_rmse_m", "C RMSE m", max),
             ("yaw_rmse_deg", "yaw RMSE deg", max), ("length_err_m", "length err m", max), ("width_err_m", "width err m", max),
             ("id_switches", "id sw", max), ("yaw_flips", "flips", max), ("shadow_dir_err_deg", "shadow deg", np.nanmax),
-            ("fitter_speedup_vs_paper", "x paper", np.nanmin), ("fitter_cpu_speedup_vs_paper", "x paper CPU", np.nanmin)]  # fmt: skip
+            ("fitter_speedup_vs_paper", "x paper", np.nanmin), ("fitter_cpu_speedup_vs_paper", "x paper CPU", np.nanmin),
+            ("fitter_alone_speedup_vs_paper", "x paper alone", np.nanmin)]  # fmt: skip
     nan = float("nan")
     print(f"\n== summary over {len(results)} captures")
     print(f"{'capture':16s}" + "".join(f"{name:>14s}" for _, name, _ in keys))
