@@ -1167,10 +1167,17 @@ class OrientedBoxFitter:
             motion = (still, _follows_ground(tpl.follow, tpl.fg_count, self.min_ground_std, self.min_ground_corr))
         body = body_from_coverage(coverage, angle_rad, tpl.chip, search_px=max(4.0, 0.5 * self.edge_slack_px), shadow=shadow,
                                   shadow_sides=sides, edge_slack_px=self.edge_slack_px, rim=rim, edge_blur_px=blur, stood=not moved,
-                                  motion=motion, step_px=self.map_step_px)  # fmt: skip
+                                  motion=motion, step_px=self.map_step_px, colour=self._mean_colour(tpl))  # fmt: skip
         if body is None:
             return tpl.coarse
         return BodyGeometry(body.offset_px - [tpl.cx, tpl.cy], body.angle_rad, body.length_px, body.width_px, tpl.fg_count)
+
+    @staticmethod
+    def _mean_colour(tpl: _Template) -> np.ndarray | None:
+        """``(h, w, 3)`` the frames' mean colour under the template over its map's frames (None: grey frames)."""
+        if tpl.colour_sum is None or tpl.fg_count < 1:
+            return None
+        return np.moveaxis(tpl.colour_sum[:3], 0, -1) / tpl.fg_count
 
     def _shadow_maps(self, tpl: _Template) -> tuple[np.ndarray, np.ndarray | None]:
         """A template's coverage map and its shadow-like pixels attached to the outside (None: no shadow ratio yet)."""
@@ -1743,6 +1750,7 @@ def body_from_coverage(
     stood: bool = False,
     motion: tuple[np.ndarray, np.ndarray] | None = None,
     step_px: float = 0.25,
+    colour: np.ndarray | None = None,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -1795,6 +1803,10 @@ def body_from_coverage(
             fitter passes a sixtieth of a metre, at least a quarter pixel: a quarter
             pixel on a 12 px/m plate, 0.6 px on a 36 px/m 4K plate, about a sixth of
             the samples a quarter pixel would take there).
+        colour: ``(h, w, 3)`` the vehicle's mean colour on the same grid, or None: the
+            edges move to the strongest step of its mean profiles (the length of the
+            colour's change) instead of ``image``'s; a body and what lies beyond it may
+            differ in hue more than in grey (a red car on its shadow).
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1915,8 +1927,11 @@ def body_from_coverage(
         x0, x1, y0, y1 = (e if e is not None else v for e, v in zip(seen, (x0, x1, y0, y1)))
     if image is not None:
         img = cv2.remap(np.asarray(image, dtype=np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        px = img[ysel].mean(axis=0)
-        py = img[:, xsel].mean(axis=1)
+        src = img
+        if colour is not None:
+            src = cv2.remap(np.asarray(colour, dtype=np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        px = src[ysel].mean(axis=0)
+        py = src[:, xsel].mean(axis=1)
         deep, reach, out = [None, None], [search_px, search_px], [search_px, search_px]
         if edge_blur_px is not None and rim is not None:
             depth = _side_rim_depths(aligned >= 0.5, _resampled(rim, mapx, mapy), gap) * step
@@ -2219,7 +2234,11 @@ def _edge_near(
 ) -> float:
     """Position of the strongest step of ``profile`` within ``search`` of ``at`` (parabolic peak), else ``at``.
 
-    A step counts when it is clear of the profile's flat parts (twice their median
+    ``profile`` is ``(n,)`` grey or ``(n, C)`` colour samples at ``t``; a colour
+    profile steps by the length of its colour's change. The step is the strongest
+    peak of the gradient inside the window: where the gradient rises on past the
+    window's end (a soft shadow's outer edge beyond it), a weaker peak inside still
+    counts. A step counts when it is clear of the profile's flat parts (twice their median
     gradient) and at least a tenth of the profile's strongest step: where the body
     and what lies beyond it look alike (a dark windscreen against its cast shadow),
     the image holds no edge and the coverage's own edge ``at`` stands.
@@ -2231,8 +2250,10 @@ def _edge_near(
     ``max_outward`` the same on the other side.
     """
     dt = float(t[1] - t[0]) if t.size > 1 else 0.25
-    # blurred by 0.375 px whatever the sampling (1.5 samples at a quarter pixel); the thresholds below are relative
-    g = np.abs(np.gradient(cv2.GaussianBlur(profile.reshape(1, -1).astype(np.float32), (0, 0), max(0.375 / dt, 0.5)).ravel()))
+    # blurred by 0.375 px whatever the sampling (1.5 samples at a quarter pixel); the thresholds below are relative;
+    # a red body on its grey shadow steps in red, hardly in grey
+    prof = np.asarray(profile, np.float32).reshape(t.size, -1).T
+    g = np.sqrt(sum(np.gradient(cv2.GaussianBlur(ch.reshape(1, -1), (0, 0), max(0.375 / dt, 0.5)).ravel()) ** 2 for ch in prof))
     near = np.abs(t - at) <= search
     if inward_only:
         near &= inside * (t - at) >= -1.0
@@ -2243,10 +2264,15 @@ def _edge_near(
     sel = np.flatnonzero(near)
     if sel.size < 3:
         return at
-    i = sel[np.argmax(g[sel])]
-    # a maximum on the window's last sample is a peak only where the gradient falls beyond it (else it rises on outside)
-    at_end = (i == sel[0] and (i == 0 or g[i - 1] >= g[i])) or (i == sel[-1] and (i == g.size - 1 or g[i + 1] >= g[i]))
-    if at_end or g[i] < max(2.0 * np.median(g), 0.1 * g.max()) + 1e-6:
+    # the strongest peak of the gradient in the window: a sample on the window's end is one only where the
+    # gradient falls beyond it (else it rises on outside: the ramp of a shadow's soft outer edge, a step
+    # beyond the window), and a weaker peak inside the window still counts
+    lo, hi = np.append(g[0], g[:-1]), np.append(g[1:], g[-1])
+    peaks = sel[(g[sel] > lo[sel]) & (g[sel] >= hi[sel])]
+    if peaks.size == 0:
+        return at
+    i = peaks[np.argmax(g[peaks])]
+    if i == 0 or i == g.size - 1 or g[i] < max(2.0 * np.median(g), 0.1 * g.max()) + 1e-6:
         return at  # no clear edge inside the window (the body's own steps are ten times stronger)
     off = _peak_offset(g[i - 1], g[i], g[i + 1])
     return float(t[i] + off * (t[1] - t[0]))

@@ -75,6 +75,42 @@ def test_an_edge_on_the_search_windows_last_sample_counts_where_the_gradient_fal
     assert _edge_near(t, ramp, 0.0, 3.0) == 0.0
 
 
+def test_a_weaker_edge_inside_the_search_window_counts_where_the_strongest_gradient_rises_past_its_end():
+    from truebox.generator.extract.fit import _edge_near
+
+    t = np.arange(-20.0, 20.0, 0.25)
+    body = 20.0 / (1.0 + np.exp(-(t - 1.0) / 0.4))  # the body's faint edge 1 px out
+    ramp = 500.0 / (1.0 + np.exp(-(t - 6.0) / 1.0))  # a soft shadow's outer edge beyond the window, stronger at its end
+    # the body's edge (its rising neighbour's slope pulls it out a little), not the coverage edge nor the window's end
+    assert 0.8 < _edge_near(t, body + ramp, 0.0, 3.0) < 1.5
+    assert _edge_near(t, ramp, 0.0, 3.0) == 0.0  # no peak inside: the coverage edge stands
+
+
+def test_a_colour_profile_steps_where_the_hue_changes_though_the_grey_does_not():
+    from truebox.generator.extract.fit import _edge_near
+
+    t = np.arange(-20.0, 20.0, 0.25)
+    s0 = 1.0 / (1.0 + np.exp(-t / 0.4))  # red body -> grey shadow at 0
+    s1 = 1.0 / (1.0 + np.exp(-(t - 4.0) / 0.4))  # shadow -> lit ground at 4
+    body, shade, ground = np.array([30.0, 30.0, 128.0]), np.array([44.0, 44.0, 45.0]), np.array([84.0, 84.0, 84.0])  # BGR
+    colour = body + s0[:, None] * (shade - body) + s1[:, None] * (ground - shade)
+    grey = colour @ np.array([0.114, 0.587, 0.299])  # the body and its shadow differ by 15 grey levels, the shadow's edge by 40
+    assert _edge_near(t, grey, 2.0, 3.0) == pytest.approx(4.0, abs=0.15)
+    assert _edge_near(t, colour, 2.0, 3.0) == pytest.approx(0.0, abs=0.15)
+    # and a body's end from its colour, where the grey image steps only at the shadow's outer edge beyond it
+    h, w = 40, 120
+    cover = np.zeros((h, w))
+    cover[10:30, 20:83] = 1.0  # the masks took in a 3 px shadow past the end at column 80
+    img_c = np.zeros((h, w, 3))
+    img_c[:] = ground
+    img_c[10:30, 20:80] = body
+    img_c[10:30, 80:83] = shade
+    img_c = cv2.GaussianBlur(img_c, (0, 0), 0.7)
+    img_g = img_c @ np.array([0.114, 0.587, 0.299])
+    assert body_from_coverage(cover, 0.0, img_g).length_px == pytest.approx(63.0, abs=0.5)
+    assert body_from_coverage(cover, 0.0, img_g, colour=img_c).length_px == pytest.approx(60.0, abs=0.5)
+
+
 def test_merge_fragments_joins_a_cut_vehicle_but_not_two_side_by_side():
     whole = rect_mask(80, 120, np.array([60.0, 40.0]), 0.0, 70.0, 28.0) >= 0.5
     cut = whole.copy()
