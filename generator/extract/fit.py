@@ -1789,7 +1789,10 @@ def body_from_coverage(
             cast shadow they took in, and a dark body's shadow-like paint keeps the
             shadow's excess from showing (nothing is cut): the edges' midpoint may lie
             far off the centre line, so the mirror line is searched within a quarter
-            of the body's width of it (else within ``search_px``).
+            of the body's width of it (else within ``search_px``). Its axis, from the
+            mirror, is then laid along its two long sides' edges where both are
+            straight and agree (:func:`_side_lean`): a dark body's outline on its
+            shadow tilts the mirror.
         motion: ``(still, ground)``, ``(h, w)`` bool: the pixels that held still while
             textured ground slid under them (body, :func:`_holds_still`) and those that
             followed it (ground or cast shadow, :func:`_follows_ground`), for a body that
@@ -1885,14 +1888,20 @@ def body_from_coverage(
         else:
             found = [r for r in (_symmetry_axis(img32, body_mask, (mc, mr), angle), _symmetry_axis(img32, body_mask, (mc, mr), 0.0, search_deg=10.0)) if r is not None]
             turn = max(found, key=lambda r: r[1])[0] - angle if found else None
-        if turn is not None:
-            angle += turn
-            ca, sa = np.cos(angle), np.sin(angle)
-            mapx = (mc + ca * X - sa * Y).astype(np.float32)
-            mapy = (mr + sa * X + ca * Y).astype(np.float32)
-            aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            if shadow is not None:
-                aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
+        for _ in range(2):
+            if turn is not None:
+                angle += turn
+                ca, sa = np.cos(angle), np.sin(angle)
+                mapx = (mc + ca * X - sa * Y).astype(np.float32)
+                mapy = (mr + sa * X + ca * Y).astype(np.float32)
+                aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                if shadow is not None:
+                    aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
+            # the mirror leans where the outline is not mirror-symmetric (a dark body on its shadow, which no
+            # roof or window inside outweighs); the long sides are straight: their slopes turn the axis
+            turn = _side_lean(colour if colour is not None else img32, aligned, mapx, mapy, xs, ys) if stood else None
+            if turn is None:
+                break
     if rim is not None:
         aligned = _trim_ground_ends(aligned, _resampled(rim, mapx, mapy), edge_slack_px / step, trimmed, gap=gap)
     inward = trimmed
@@ -1967,6 +1976,86 @@ def body_from_coverage(
                 ym, y0, y1 = axis, axis - half, axis + half
     centre = np.array([mc + ca * xm - sa * ym, mr + sa * xm + ca * ym])
     return BodyGeometry(centre, float(angle), float(x1 - x0), float(y1 - y0), 0)
+
+
+def _area_edge(t: np.ndarray, profile: np.ndarray, at: float, reach: float) -> float | None:
+    """Sub-sample position of the one step of ``profile`` between its values ``reach`` before and after ``at``.
+
+    By the area under the step: with the profile scaled from 0 at the window's
+    start to 1 at its end (a colour profile ``(n, C)`` along the change of its
+    colour), the edge lies the area under it before the window's end. Unlike a
+    gradient peak, it does not lock to the pixels an edge crosses slowly (a side
+    a degree off the grid's axis). None: no step (the ends alike) or too few samples.
+    """
+    sel = np.flatnonzero(np.abs(t - at) <= reach)
+    if sel.size < 5:
+        return None
+    q = np.asarray(profile, np.float64).reshape(t.size, -1)[sel]
+    lo, hi = q[:2].mean(axis=0), q[-2:].mean(axis=0)
+    d = hi - lo
+    if float(d @ d) < 1e-6:
+        return None
+    s = (q - lo) @ d / float(d @ d)
+    return float(t[sel[-1]] - np.sum(0.5 * (s[1:] + s[:-1])) * (t[1] - t[0]))
+
+
+def _side_lean(
+    image: np.ndarray, aligned: np.ndarray, mapx: np.ndarray, mapy: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+    search_px: float = 4.0, reach_px: float = 2.0, max_deg: float = 5.0, max_taper_deg: float = 0.5,
+) -> float | None:
+    """The turn (radians) that lays a standing body's axis along its two long sides' edges, or None.
+
+    ``image`` (grey or colour) is resampled on the axis grid ``mapx, mapy`` (rows
+    ``ys`` across, columns ``xs`` along; ``aligned`` the map there). Over the central
+    60 % of the length, a long side's edge is the step of the image's mean profile
+    within ``search_px`` of the map's side (:func:`_edge_near`; the masks may have
+    grown past it), and each column's edge the step within ``reach_px`` of that
+    (:func:`_area_edge`, a pixel apart); a line is fitted to each side's points,
+    twice, leaving out the points more than half a pixel (or 2.5 median deviations)
+    off. The turn is the mean of the two sides' slopes: a body narrower at one end
+    leans its sides by opposite amounts. None where a side has fewer than 8 points
+    on its line, or less than 60 % of the columns, or the sides' slopes differ by
+    more than ``max_taper_deg`` (one side's edge is something beside the body's:
+    its shadow's outer edge, a neighbour), or the turn exceeds ``max_deg``.
+    """
+    rows_on, cols_on = aligned.max(axis=1) >= 0.5, aligned.max(axis=0) >= 0.5
+    if rows_on.sum() < 4 or cols_on.sum() < 4:
+        return None
+    step = float(xs[1] - xs[0])
+    xr = xs[cols_on]
+    xsel = np.flatnonzero(np.abs(xs - 0.5 * (xr[0] + xr[-1])) <= 0.3 * (xr[-1] - xr[0]))
+    xsel = xsel[:: max(1, int(round(1.0 / step)))]  # a column a pixel
+    if xsel.size < 8:
+        return None
+    y0, y1 = _crossings(ys, aligned[:, xsel].mean(axis=1))
+    img = cv2.remap(np.asarray(image, np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    slopes = []
+    for at in (y0, y1):
+        # the side's edge on the mean profile (the masks may have grown past it), then each column's near it
+        ref = _edge_near(ys, img[:, xsel].mean(axis=1), at, search_px)
+        if ref == at:
+            return None
+        pts = []
+        for j in xsel:
+            e = _area_edge(ys, img[:, j], ref, reach_px)
+            if e is not None:
+                pts.append((xs[j], e))
+        if len(pts) < max(8, 0.6 * xsel.size):
+            return None
+        x, y = np.array(pts).T
+        keep = np.ones(x.size, bool)
+        for _ in range(2):
+            b, a = np.polyfit(x[keep], y[keep], 1)
+            res = np.abs(y - (a + b * x))
+            keep = res <= max(0.5, 2.5 * np.median(res[keep]))
+        if keep.sum() < max(8, 0.6 * xsel.size):
+            return None
+        slopes.append(float(np.polyfit(x[keep], y[keep], 1)[0]))
+    a0, a1 = np.arctan(slopes)
+    if abs(a0 - a1) > np.deg2rad(max_taper_deg):
+        return None  # one side's edge is something beside the body's (a shadow's, a neighbour's)
+    turn = 0.5 * float(a0 + a1)
+    return turn if abs(turn) <= np.deg2rad(max_deg) else None
 
 
 def _trim_ground_ends(

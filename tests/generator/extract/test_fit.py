@@ -111,6 +111,53 @@ def test_a_colour_profile_steps_where_the_hue_changes_though_the_grey_does_not()
     assert body_from_coverage(cover, 0.0, img_g, colour=img_c).length_px == pytest.approx(60.0, abs=0.5)
 
 
+def _soft_box(h, w, c, a, L, W, blur=0.8):
+    """A rotated rectangle's coverage blurred by a Gaussian of ``blur`` px: straight edges at any angle."""
+    from scipy.special import ndtr
+
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    u = np.cos(a) * (xx - c[0]) + np.sin(a) * (yy - c[1])
+    v = -np.sin(a) * (xx - c[0]) + np.cos(a) * (yy - c[1])
+    return ndtr((L / 2 - np.abs(u)) / blur) * ndtr((W / 2 - np.abs(v)) / blur)
+
+
+@pytest.mark.parametrize("tilt_deg", [0.5, 1.0, 2.0])
+def test_an_edge_by_its_area_keeps_a_slow_tilt_that_the_gradient_peak_locks_to_the_pixels(tilt_deg):
+    from truebox.generator.extract.fit import _area_edge
+
+    h, w = 40, 80
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    from scipy.special import ndtr
+
+    img = (120.0 - 90.0 * ndtr((yy - 20.0 - (xx - 40.0) * np.tan(np.deg2rad(tilt_deg))) / 0.9)).astype(np.float32)
+    t = np.arange(0.0, h - 1.0, 0.25)
+    cols = np.arange(15, 65)
+    edges = []
+    for c in cols:
+        profile = cv2.remap(img, np.full((t.size, 1), float(c), np.float32), t[:, None].astype(np.float32), cv2.INTER_LINEAR)[:, 0]
+        edges.append(_area_edge(t, profile, 20.0 + (c - 40.0) * np.tan(np.deg2rad(tilt_deg)), 2.0))
+    slope = np.degrees(np.arctan(np.polyfit(cols, edges, 1)[0]))
+    assert slope == pytest.approx(tilt_deg, abs=0.08)
+    assert _area_edge(t, np.full(t.size, 50.0), 20.0, 2.0) is None  # no step
+
+
+@pytest.mark.parametrize("tilt_deg,shadow_off", [(1.5, (-5, 3)), (1.5, (-3, -3)), (-2.0, (4, -3)), (1.0, (-4, 4)), (2.5, (5, 4))])
+def test_a_standing_dark_body_on_its_shadow_gets_its_axis_from_its_straight_sides(monkeypatch, tilt_deg, shadow_off):
+    from truebox.generator.extract import fit as F
+
+    h, w, c, a = 60, 110, np.array([54.5, 29.5]), np.deg2rad(tilt_deg)
+    body = _soft_box(h, w, c, a, 56.0, 22.0)
+    shadow = _soft_box(h, w, c + np.array(shadow_off, float), a, 56.0, 22.0) * (1 - body)  # the body's own outline cast aside
+    img = (120.0 - 90.0 * body - 75.0 * shadow + np.random.default_rng(0).normal(0, 1.5, (h, w))).astype(np.float32)
+    cover = np.clip(body + shadow, 0, 1)
+    got = F.body_from_coverage(cover, None, img, stood=True, shadow=shadow > 0.5)
+    err = np.degrees(got.angle_rad) - tilt_deg
+    monkeypatch.setattr(F, "_side_lean", lambda *args, **kw: None)
+    mirror_only = np.degrees(F.body_from_coverage(cover, None, img, stood=True, shadow=shadow > 0.5).angle_rad) - tilt_deg
+    assert abs(err) <= 0.5
+    assert abs(err) < 0.5 * abs(mirror_only)  # the mirror alone leans toward the shadow
+
+
 def test_merge_fragments_joins_a_cut_vehicle_but_not_two_side_by_side():
     whole = rect_mask(80, 120, np.array([60.0, 40.0]), 0.0, 70.0, 28.0) >= 0.5
     cut = whole.copy()
