@@ -1757,7 +1757,10 @@ def body_from_coverage(
     Args:
         coverage: ``(h, w)`` float in [0, 1], the fraction of frames each pixel was foreground.
         angle_rad: the body axis relative to the columns when known (e.g. from the
-            direction of motion); else from the map's second moments.
+            direction of motion); else from the map's second moments, or with
+            ``image`` from the image's mirror symmetry, then laid along the two long
+            sides' edges in the image where both are straight and agree
+            (:func:`_side_lean`: a dark body's outline on its shadow tilts the mirror).
         image: ``(h, w)`` the vehicle's appearance on the same grid (the template). When
             given, each edge moves to the strongest step of the image's mean profile within
             ``search_px`` of the coverage edge: masks from a detector are grown by its
@@ -1789,10 +1792,7 @@ def body_from_coverage(
             cast shadow they took in, and a dark body's shadow-like paint keeps the
             shadow's excess from showing (nothing is cut): the edges' midpoint may lie
             far off the centre line, so the mirror line is searched within a quarter
-            of the body's width of it (else within ``search_px``). Its axis, from the
-            mirror, is then laid along its two long sides' edges where both are
-            straight and agree (:func:`_side_lean`): a dark body's outline on its
-            shadow tilts the mirror.
+            of the body's width of it (else within ``search_px``).
         motion: ``(still, ground)``, ``(h, w)`` bool: the pixels that held still while
             textured ground slid under them (body, :func:`_holds_still`) and those that
             followed it (ground or cast shadow, :func:`_follows_ground`), for a body that
@@ -1899,7 +1899,7 @@ def body_from_coverage(
                     aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
             # the mirror leans where the outline is not mirror-symmetric (a dark body on its shadow, which no
             # roof or window inside outweighs); the long sides are straight: their slopes turn the axis
-            turn = _side_lean(colour if colour is not None else img32, aligned, mapx, mapy, xs, ys) if stood else None
+            turn = _side_lean(colour if colour is not None else img32, aligned, mapx, mapy, xs, ys)
             if turn is None:
                 break
     if rim is not None:
