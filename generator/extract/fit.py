@@ -1751,6 +1751,7 @@ def body_from_coverage(
     motion: tuple[np.ndarray, np.ndarray] | None = None,
     step_px: float = 0.25,
     colour: np.ndarray | None = None,
+    outline_share: float = 0.7,
 ) -> BodyGeometry | None:
     """Sub-pixel rectangle of a soft foreground map (mean of many frames' masks in one body frame).
 
@@ -1810,6 +1811,9 @@ def body_from_coverage(
             edges move to the strongest step of its mean profiles (the length of the
             colour's change) instead of ``image``'s; a body and what lies beyond it may
             differ in hue more than in grey (a red car on its shadow).
+        outline_share: on a side ``shadow_sides`` rules a shadow out on, the edge is
+            the outermost step at least this share of the strongest in the search
+            (a roof's or a window's edge inside the body may step more than its outline).
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1957,10 +1961,12 @@ def body_from_coverage(
                 # the motion told body from ground there; the image's strongest step nearby may be
                 # the body's own shading or its shadow's outer edge (a dark body against its shadow shows none)
                 continue
+            # on a side no shadow may lie on, the outermost clear step is the body's outline
+            outer = None if shadow_sides[i] else outline_share
             if i < 2:
-                edges[i] = _edge_near(t, prof, edges[i], search_px, inward[i], sign)
+                edges[i] = _edge_near(t, prof, edges[i], search_px, inward[i], sign, outermost=outer)
             else:
-                edges[i] = _edge_near(t, prof, edges[i], reach[i - 2], inward[i], sign, deep[i - 2], out[i - 2])
+                edges[i] = _edge_near(t, prof, edges[i], reach[i - 2], inward[i], sign, deep[i - 2], out[i - 2], outermost=outer)
         x0, x1, y0, y1 = edges
     if not (x1 > x0 and y1 > y0):
         return None
@@ -2319,7 +2325,7 @@ def _mirror_axis(
 
 def _edge_near(
     t: np.ndarray, profile: np.ndarray, at: float, search: float, inward_only: bool = False, inside: int = 1, max_inward: float | None = None,
-    max_outward: float | None = None,
+    max_outward: float | None = None, outermost: float | None = None,
 ) -> float:
     """Position of the strongest step of ``profile`` within ``search`` of ``at`` (parabolic peak), else ``at``.
 
@@ -2336,7 +2342,10 @@ def _edge_near(
     ``t``, -1: smaller), plus one pixel: used where a cast shadow was cut from that
     side, whose outer edge must not be taken for the body's. ``max_inward``: search
     no further than that on the body's side of ``at`` (None: ``search``);
-    ``max_outward`` the same on the other side.
+    ``max_outward`` the same on the other side. ``outermost``: of the peaks at least
+    this fraction of the strongest, the one furthest from the body (``inside``):
+    the body's outline, where a step inside it (a roof's, a window's edge) is
+    stronger; only for a side no shadow may lie on.
     """
     dt = float(t[1] - t[0]) if t.size > 1 else 0.25
     # blurred by 0.375 px whatever the sampling (1.5 samples at a quarter pixel); the thresholds below are relative;
@@ -2361,6 +2370,9 @@ def _edge_near(
     if peaks.size == 0:
         return at
     i = peaks[np.argmax(g[peaks])]
+    if outermost is not None:
+        strong = peaks[g[peaks] >= outermost * g[i]]
+        i = strong[np.argmin(inside * t[strong])]
     if i == 0 or i == g.size - 1 or g[i] < max(2.0 * np.median(g), 0.1 * g.max()) + 1e-6:
         return at  # no clear edge inside the window (the body's own steps are ten times stronger)
     off = _peak_offset(g[i - 1], g[i], g[i + 1])

@@ -111,6 +111,29 @@ def test_a_colour_profile_steps_where_the_hue_changes_though_the_grey_does_not()
     assert body_from_coverage(cover, 0.0, img_g, colour=img_c).length_px == pytest.approx(60.0, abs=0.5)
 
 
+def test_on_a_side_no_shadow_lies_on_the_outermost_clear_step_is_the_outline_not_a_stronger_one_inside():
+    from truebox.generator.extract.fit import _edge_near
+
+    t = np.arange(-20.0, 20.0, 0.25)
+    sig = lambda x0: 1.0 / (1.0 + np.exp(-(t - x0) / 0.4))  # noqa: E731
+    # ground 90 | body 120 from t = -2 | a dark window band 40 from t = +1 (the body lies at larger t)
+    profile = 90.0 + 30.0 * sig(-2.0) - 80.0 * sig(1.0)
+    assert _edge_near(t, profile, 0.0, 4.0) == pytest.approx(1.0, abs=0.1)  # the strongest step: the window's
+    assert _edge_near(t, profile, 0.0, 4.0, outermost=0.3) == pytest.approx(-2.0, abs=0.1)  # the outline
+    assert _edge_near(t, profile, 0.0, 4.0, outermost=0.7) == pytest.approx(1.0, abs=0.1)  # too faint a step to count
+    # and a body's side by its outline where the sun rules a shadow out there
+    h, w = 50, 100
+    cover = np.zeros((h, w))
+    cover[10:40, 20:80] = 1.0  # the masks grew a pixel past the sides (rows 11-38 are the body)
+    img = np.full((h, w), 40.0)  # dark ground
+    img[11:39, 20:80] = 115.0
+    img[13:37, 24:76] = 30.0  # a dark glass roof 2 px inside the sides, stepping more than the outline
+    img = cv2.GaussianBlur(img, (0, 0), 0.7)
+    lit = body_from_coverage(cover, 0.0, img, shadow_sides=(True, True, False, False))
+    assert lit.width_px == pytest.approx(28.0, abs=0.4)
+    assert body_from_coverage(cover, 0.0, img).width_px == pytest.approx(24.0, abs=0.4)  # a shadow may lie anywhere: the strongest step
+
+
 def _soft_box(h, w, c, a, L, W, blur=0.8):
     """A rotated rectangle's coverage blurred by a Gaussian of ``blur`` px: straight edges at any angle."""
     from scipy.special import ndtr
