@@ -1811,9 +1811,11 @@ def body_from_coverage(
             edges move to the strongest step of its mean profiles (the length of the
             colour's change) instead of ``image``'s; a body and what lies beyond it may
             differ in hue more than in grey (a red car on its shadow).
-        outline_share: on a side ``shadow_sides`` rules a shadow out on, the edge is
-            the outermost step at least this share of the strongest in the search
-            (a roof's or a window's edge inside the body may step more than its outline).
+        outline_share: on a side ``shadow_sides`` rules a shadow out on, or one a
+            shadow was cut from (the search then starts at the cut: the shadow's outer
+            edge lies beyond), the edge is the outermost step at least this share of
+            the strongest in the search (a roof's, a window's or a windscreen's edge
+            inside the body may step more than its outline); 1: the strongest.
 
     Returns:
         BodyGeometry with ``offset_px`` the rectangle centre in chip pixels (column, row),
@@ -1961,8 +1963,9 @@ def body_from_coverage(
                 # the motion told body from ground there; the image's strongest step nearby may be
                 # the body's own shading or its shadow's outer edge (a dark body against its shadow shows none)
                 continue
-            # on a side no shadow may lie on, the outermost clear step is the body's outline
-            outer = None if shadow_sides[i] else outline_share
+            # on a side no shadow may lie on, or inside the cut of one (its outer edge left out), the outermost
+            # clear step is the body's outline
+            outer = outline_share if inward[i] or not shadow_sides[i] else None
             if i < 2:
                 edges[i] = _edge_near(t, prof, edges[i], search_px, inward[i], sign, outermost=outer)
             else:

@@ -134,6 +134,24 @@ def test_on_a_side_no_shadow_lies_on_the_outermost_clear_step_is_the_outline_not
     assert body_from_coverage(cover, 0.0, img).width_px == pytest.approx(24.0, abs=0.4)  # a shadow may lie anywhere: the strongest step
 
 
+def test_inside_a_cut_shadow_the_end_is_the_bumpers_outline_not_the_windscreens_stronger_step():
+    h, w = 50, 140
+    cover = np.zeros((h, w))
+    cover[13:37, 20:112] = 1.0  # the body (columns 20-99) and the 12 px shadow ahead of it
+    img = np.full((h, w), 90.0)
+    img[13:37, 20:92] = 200.0  # a white box
+    img[13:37, 92:97] = 35.0  # its dark windscreen
+    img[13:37, 97:100] = 75.0  # the bumper's lighter rim: the outline at 99.5
+    img[11:39, 100:112] = 45.0  # the cast shadow ahead
+    img = cv2.GaussianBlur(img, (0, 0), 0.7)
+    shadow = np.zeros((h, w), bool)
+    shadow[11:39, 100:112] = True
+    got = body_from_coverage(cover, 0.0, img, shadow=shadow, shadow_sides=(False, True, False, False))
+    assert got.length_px == pytest.approx(80.0, abs=0.3) and got.offset_px[0] == pytest.approx(59.5, abs=0.2)
+    strongest = body_from_coverage(cover, 0.0, img, shadow=shadow, shadow_sides=(False, True, False, False), outline_share=1.0)
+    assert strongest.length_px == pytest.approx(77.0, abs=0.3)  # the windscreen's inner step
+
+
 def _soft_box(h, w, c, a, L, W, blur=0.8):
     """A rotated rectangle's coverage blurred by a Gaussian of ``blur`` px: straight edges at any angle."""
     from scipy.special import ndtr
