@@ -4,7 +4,11 @@ Default input: the exact synthetic truth pose (``generator.synth`` scenes
 ``mcity`` and ``random``, sampled as the capture would be, with dropped frames)
 plus extraction-like noise (seeded), NOT extracted tracks. ``--from-extract``
 renders small captures and runs ``generator.extract.pipeline.run_extract`` on
-them instead (slow on CPU).
+them instead (slow on CPU). ``--captures`` scores every smoother on the tracks
+extracted from capture folders (as ``bench_accuracy.py`` renders them), then the
+RTS smoother per scenario with the truth's own speed noise, and the targets on the
+mcity and random captures (a replay capture's truth speed keeps the recorded
+trajectory's noise).
 
 Ratios are against the paper's 21-frame centred moving average, measured in
 the same run. Targets: speed RMSE <= 0.05 m/s, yaw-rate RMSE <= 0.01 rad/s,
@@ -309,6 +313,41 @@ def bench_captures(args) -> None:
         sp, yr, vl = (np.array([r[k] for r in rows]) for k in (1, 2, 3))
         w = int(np.nanargmax(yr))
         print(f"{name:30s} {np.nanmean(sp):10.4f} {np.nanmax(sp):8.4f} {np.nanmean(yr):12.4f} {np.nanmax(yr):8.4f} {np.nanmean(vl):11.4f}  {rows[w][0]}")
+    # per scenario (the capture folder's name up to its first '-'): the targets are set on the synthetic mcity
+    # and random scenarios; a replay capture's truth follows a recorded trajectory, whose speed keeps that
+    # recording's own frame-to-frame noise (printed: its RMS about a 1 s Savitzky-Golay fit)
+    groups: dict[str, list[int]] = {}
+    for i, cap_dir in enumerate(caps):
+        groups.setdefault(cap_dir.name.split("-")[0], []).append(i)
+    print(f"\n{'rts, per scenario':30s} {'captures':>8s} {'speed mean':>10s} {'worst':>8s} {'yawrate mean':>12s} {'worst':>8s} {'vlat_R mean':>11s} {'truth speed noise':>18s}")
+    for g, idx in groups.items():
+        rows = [per["rts"][i] for i in idx]
+        sp, yr, vl = (np.array([r[k] for r in rows]) for k in (1, 2, 3))
+        noise = np.nanmean([_truth_speed_noise(pq.read_table(load_spec(caps[i] / "capture.json").truth)) for i in idx])
+        print(f"{g:30s} {len(idx):8d} {np.nanmean(sp):10.4f} {np.nanmax(sp):8.4f} {np.nanmean(yr):12.4f} {np.nanmax(yr):8.4f} {np.nanmean(vl):11.4f} {noise:18.4f}")
+    scope = [i for g in ("mcity", "random") for i in groups.get(g, [])]
+    if scope:
+        sp, yr, vl = (np.array([per["rts"][i][k] for i in scope]) for k in (1, 2, 3))
+        met = [("speed", np.nanmax(sp), 0.05), ("yaw rate", np.nanmax(yr), 0.01), ("vlat_R", np.nanmax(vl), 0.05)]
+        print("targets on the mcity and random captures (worst capture): " + ", ".join(
+            f"{k} {v:.4f} {'<=' if v <= lim else '>'} {lim} {'met' if v <= lim else 'MISSED'}" for k, v, lim in met))
+
+
+def _truth_speed_noise(truth: pa.Table) -> float:
+    """RMS of the truth's speed about a 1 s (31-sample, quadratic) Savitzky-Golay fit, per track, interior samples."""
+    from scipy.signal import savgol_filter
+
+    tid = truth.column(T.TRACK_ID).to_numpy()
+    t = truth.column(T.TIME_S).to_numpy()
+    sp = truth.column(T.SPEED_MPS).to_numpy()
+    res = []
+    for k in np.unique(tid):
+        o = np.argsort(t[tid == k])
+        s = sp[tid == k][o]
+        if s.size < 61:
+            continue
+        res.append((s - savgol_filter(s, 31, 2))[15:-15])
+    return float(np.sqrt(np.mean(np.concatenate(res) ** 2))) if res else float("nan")
 
 
 def _relabel(ext: pa.Table, truth: pa.Table) -> pa.Table:
