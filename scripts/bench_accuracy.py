@@ -22,8 +22,10 @@ frame and prints, side by side:
   both run on one thread, OpenCV's masked matchTemplate and the fitter's small-window
   calls alike), and in wall time alone: the fitter's calls of the first
   ``--replay-frames`` frames (their inputs kept during the run) made again on a new
-  fitter with nothing else running, as the search is timed; the replay must give the
-  run's boxes, and says so.
+  fitter with nothing else running, as the search is timed (each call's inputs are let
+  go after it, as in the run, so the replay reuses memory rather than touching new);
+  the replay must give the run's boxes, and says so. The kept inputs stay in memory
+  during the run (at 4K about 20 MB a frame).
 
 Usage:
     python scripts/bench_accuracy.py [--scenarios mcity random replay] [--size 1920 1080]
@@ -318,9 +320,10 @@ def replay_alone() -> dict:
     calls, (args, kwargs) = _TimedFitter.calls, _TimedFitter.init
     if not calls:
         return {}
+    n_fit = sum(1 for c in calls if c[0] == "fit")
     fitter = OrientedBoxFitter(*args, **kwargs)
     secs, cpu, boxes, same = 0.0, 0.0, 0, True
-    for name, a, kw, centres in calls:
+    for i, (name, a, kw, centres) in enumerate(calls):
         if name != "fit":
             getattr(fitter, name)(*a, **kw)
             continue
@@ -330,10 +333,11 @@ def replay_alone() -> dict:
         cpu += time.thread_time() - c0
         boxes += len(out)
         same = same and out.center_px.shape == centres.shape and bool(np.allclose(out.center_px, centres, atol=1e-6))
+        calls[i] = None  # let the frame and what the call resampled go, as the run does (memory reused, not new)
     run_wall, run_cpu, run_boxes = _TimedFitter.recorded
     _TimedFitter.calls = []
     n = max(boxes, 1)
-    return {"frames": sum(1 for c in calls if c[0] == "fit"), "s_per_box": secs / n, "cpu_s_per_box": cpu / n,
+    return {"frames": n_fit, "s_per_box": secs / n, "cpu_s_per_box": cpu / n,
             "run_s_per_box": run_wall / max(run_boxes, 1), "run_cpu_s_per_box": run_cpu / max(run_boxes, 1), "same_boxes": same}  # fmt: skip
 
 
