@@ -1894,20 +1894,20 @@ def body_from_coverage(
         else:
             found = [r for r in (_symmetry_axis(img32, body_mask, (mc, mr), angle), _symmetry_axis(img32, body_mask, (mc, mr), 0.0, search_deg=10.0)) if r is not None]
             turn = max(found, key=lambda r: r[1])[0] - angle if found else None
-        for _ in range(2):
-            if turn is not None:
-                angle += turn
-                ca, sa = np.cos(angle), np.sin(angle)
-                mapx = (mc + ca * X - sa * Y).astype(np.float32)
-                mapy = (mr + sa * X + ca * Y).astype(np.float32)
-                aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                if shadow is not None:
-                    aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
-            # the mirror leans where the outline is not mirror-symmetric (a dark body on its shadow, which no
-            # roof or window inside outweighs); the long sides are straight: their slopes turn the axis
-            turn = _side_lean(colour if colour is not None else img32, aligned, mapx, mapy, xs, ys)
+        # the mirror's turn, then the long sides' (the mirror leans where the outline is not mirror-symmetric:
+        # a dark body on its shadow, which no roof or window inside outweighs; the sides are straight)
+        for stage in ("mirror", "sides"):
+            if stage == "sides":
+                turn = _side_lean(colour if colour is not None else img32, aligned, mapx, mapy, xs, ys)
             if turn is None:
-                break
+                continue
+            angle += turn
+            ca, sa = np.cos(angle), np.sin(angle)
+            mapx = (mc + ca * X - sa * Y).astype(np.float32)
+            mapy = (mr + sa * X + ca * Y).astype(np.float32)
+            aligned = cv2.remap(m.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            if shadow is not None:
+                aligned, trimmed = _trim_cast_shadow(aligned, _resampled(shadow, mapx, mapy), int(round(edge_slack_px / step)), shadow_sides, _resampled(rim, mapx, mapy))
     if rim is not None:
         aligned = _trim_ground_ends(aligned, _resampled(rim, mapx, mapy), edge_slack_px / step, trimmed, gap=gap)
     inward = trimmed
@@ -2012,7 +2012,7 @@ def _side_lean(
     image: np.ndarray, aligned: np.ndarray, mapx: np.ndarray, mapy: np.ndarray, xs: np.ndarray, ys: np.ndarray,
     search_px: float = 4.0, reach_px: float = 2.0, max_deg: float = 5.0, max_taper_deg: float = 0.5,
 ) -> float | None:
-    """The turn (radians) that lays a standing body's axis along its two long sides' edges, or None.
+    """The turn (radians) that lays a body's axis along its two long sides' edges, or None.
 
     ``image`` (grey or colour) is resampled on the axis grid ``mapx, mapy`` (rows
     ``ys`` across, columns ``xs`` along; ``aligned`` the map there). Over the central
@@ -2348,7 +2348,7 @@ def _edge_near(
     ``max_outward`` the same on the other side. ``outermost``: of the peaks at least
     this fraction of the strongest, the one furthest from the body (``inside``):
     the body's outline, where a step inside it (a roof's, a window's edge) is
-    stronger; only for a side no shadow may lie on.
+    stronger; for a side no shadow may lie on, or one searched inward from a cut shadow.
     """
     dt = float(t[1] - t[0]) if t.size > 1 else 0.25
     # blurred by 0.375 px whatever the sampling (1.5 samples at a quarter pixel); the thresholds below are relative;
