@@ -274,6 +274,7 @@ class _TimedFitter(OrientedBoxFitter):
     cpu_seconds = 0.0
     boxes = 0
     record = 0
+    kept = 0  # fit calls kept so far
     calls: list = []
     init: tuple = ((), {})
     recorded = [0.0, 0.0, 0]  # wall s, CPU s, boxes of the recorded fit calls, in the run
@@ -283,7 +284,7 @@ class _TimedFitter(OrientedBoxFitter):
         _TimedFitter.init = (args, kwargs)
 
     def fit(self, *args, **kwargs):
-        keep = sum(1 for c in _TimedFitter.calls if c[0] == "fit") < _TimedFitter.record
+        keep = _TimedFitter.kept < _TimedFitter.record
         if keep:
             # a lazy plate image caches what it resampled: keep it as the run's call found it
             image = args[0] if isinstance(args[0], np.ndarray) else copy.copy(args[0])
@@ -297,19 +298,20 @@ class _TimedFitter(OrientedBoxFitter):
         if keep:
             call[3] = out.center_px.copy()
             _TimedFitter.calls.append(call)
+            _TimedFitter.kept += 1
             r = _TimedFitter.recorded
             r[0], r[1], r[2] = r[0] + dt, r[1] + dc, r[2] + len(out)
         return out
 
     def rotate_template(self, track_id: int) -> None:
-        if sum(1 for c in _TimedFitter.calls if c[0] == "fit") <= _TimedFitter.record:
+        if _TimedFitter.kept < _TimedFitter.record:  # a kept fit call follows
             _TimedFitter.calls.append(["rotate_template", (track_id,), {}, None])
         super().rotate_template(track_id)
 
     @classmethod
     def reset(cls, record: int) -> None:
         cls.seconds, cls.cpu_seconds, cls.boxes = 0.0, 0.0, 0
-        cls.record, cls.calls, cls.recorded = record, [], [0.0, 0.0, 0]
+        cls.record, cls.kept, cls.calls, cls.recorded = record, 0, [], [0.0, 0.0, 0]
 
 
 def replay_alone() -> dict:
@@ -320,7 +322,7 @@ def replay_alone() -> dict:
     calls, (args, kwargs) = _TimedFitter.calls, _TimedFitter.init
     if not calls:
         return {}
-    n_fit = sum(1 for c in calls if c[0] == "fit")
+    n_fit = _TimedFitter.kept
     fitter = OrientedBoxFitter(*args, **kwargs)
     secs, cpu, boxes, same = 0.0, 0.0, 0, True
     for i, (name, a, kw, centres) in enumerate(calls):

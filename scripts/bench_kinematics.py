@@ -293,6 +293,7 @@ def bench_captures(args) -> None:
     caps = [Path(c) for c in args.captures]
     print(f"\n== On tracks extracted from {len(caps)} capture folder(s), matched to truth by nearest C; RMSE per capture ==")
     per: dict[str, list[tuple[str, float, float, float]]] = {name: [] for name in SMOOTHERS}
+    truth_noise: list[float] = []
     for cap_dir in caps:
         cap = cap_dir / "capture.json"
         if not cap.is_file():
@@ -303,6 +304,7 @@ def bench_captures(args) -> None:
             run_extract(spec, tracks_path.parent, progress=False)
         ext = pq.read_table(tracks_path)
         truth = pq.read_table(spec.truth)
+        truth_noise.append(_truth_speed_noise(truth))
         refs = dict(spec.vehicles.reference_points)
         ext_pose = _relabel(ext.select([T.FRAME, T.TIME_S, T.TRACK_ID, T.CLASS, T.X_M, T.Y_M, T.YAW_RAD]), truth)
         for name, kspec in SMOOTHERS.items():
@@ -323,7 +325,7 @@ def bench_captures(args) -> None:
     for g, idx in groups.items():
         rows = [per["rts"][i] for i in idx]
         sp, yr, vl = (np.array([r[k] for r in rows]) for k in (1, 2, 3))
-        noise = np.nanmean([_truth_speed_noise(pq.read_table(load_spec(caps[i] / "capture.json").truth)) for i in idx])
+        noise = np.nanmean([truth_noise[i] for i in idx])
         print(f"{g:30s} {len(idx):8d} {np.nanmean(sp):10.4f} {np.nanmax(sp):8.4f} {np.nanmean(yr):12.4f} {np.nanmax(yr):8.4f} {np.nanmean(vl):11.4f} {noise:18.4f}")
     scope = [i for g in ("mcity", "random") for i in groups.get(g, [])]
     if scope:
