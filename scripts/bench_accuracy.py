@@ -25,7 +25,7 @@ frame and prints, side by side:
   fitter with nothing else running, as the search is timed (each call's inputs are let
   go after it, as in the run, so the replay reuses memory rather than touching new);
   the replay must give the run's boxes, and says so. The kept inputs stay in memory
-  during the run (at 4K about 20 MB a frame).
+  during the run (each frame's decoded image, valid mask and blobs).
 
 Usage:
     python scripts/bench_accuracy.py [--scenarios mcity random replay] [--size 1920 1080]
