@@ -498,14 +498,20 @@ def backfill_warmup(
     time_s: np.ndarray, track_id: np.ndarray, center_px: np.ndarray, angle_rad: np.ndarray,
     score: np.ndarray, truncated: np.ndarray, *, max_span_s: float = 0.25, n_fit: int = 8,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pose of a track's first rows, measured before its template existed, from its first confident motion.
+    """Pose of a track's first rows, measured before its template existed, from its first confident rows.
 
     A track's first rows (``score == 0``: the coarse box of a blob that still holds
     the cast shadow) carry a body offset the template alignment removes later. When
     such rows lead a track for at most ``max_span_s`` and are not cut by the plate
-    edge, their centre and angle are replaced by the straight-line fit in time of
-    the next ``n_fit`` confident rows, extrapolated back. Their score stays 0, so
-    they remain marked as not measured by the template.
+    edge, their centre is replaced by the straight-line fit in time of the next
+    ``n_fit`` confident rows, extrapolated back, and their angle by the median of
+    those rows' angles. The angle is not extrapolated along its own trend: a new
+    template's first angles settle as it is learned (a degree over a few frames),
+    and a line through them, carried back, adds that settling to the lead rows
+    (3.4 deg on a car that drove straight). A vehicle already turning keeps
+    the lead rows off by its turn over about ``max_span_s`` plus half the fitted
+    rows (at most 2.1 deg at 0.1 rad/s). Their score stays 0, so they remain marked as not
+    measured by the template.
 
     Args:
         time_s, track_id, score: ``(n,)``; truncated: ``(n,)`` bool.
@@ -529,10 +535,9 @@ def backfill_warmup(
         t0 = time_s[fit[0]]
         dt = time_s[fit] - t0
         design = np.stack([np.ones_like(dt), dt], axis=1)
-        coef, *_ = np.linalg.lstsq(design, np.column_stack([center[fit], angle[fit]]), rcond=None)
-        back = np.stack([np.ones(lead.size), time_s[lead] - t0], axis=1) @ coef
-        center[lead] = back[:, :2]
-        angle[lead] = back[:, 2]
+        coef, *_ = np.linalg.lstsq(design, center[fit], rcond=None)
+        center[lead] = np.stack([np.ones(lead.size), time_s[lead] - t0], axis=1) @ coef
+        angle[lead] = np.median(angle[fit])
     return center, angle
 
 

@@ -494,26 +494,37 @@ def test_cli_reports_a_bad_spec(tmp_path, capsys):
     assert "drone" in capsys.readouterr().err
 
 
-def test_warmup_rows_take_the_first_confident_motion():
-    """Rows measured before the template existed are back-filled; truncated or long lead-ins are kept."""
+def test_warmup_rows_take_the_first_confident_motion_and_the_settled_angle():
+    """Rows measured before the template existed are back-filled; truncated or long lead-ins are kept.
+
+    The centre follows the line of the first confident rows back; the angle is their
+    median, not their trend: a new template's first angles settle while it is learned.
+    """
     from truebox.generator.extract.pipeline import backfill_warmup
 
     t = np.arange(20) / 30.0
     centre = np.stack([100.0 + 150.0 * t, 50.0 - 30.0 * t], axis=1)
-    angle = 0.2 + 0.3 * t
-    noisy_c, noisy_a = centre.copy(), angle.copy()
+    heading = 0.2  # drives straight
+    settle = np.r_[0.0, 0.0, -0.04 * np.exp(-np.arange(18) / 2.0)]  # the first aligned angles settle onto the heading
+    noisy_c, noisy_a = centre.copy(), heading + settle
     noisy_c[:2] += [12.0, -5.0]  # the shadowed coarse box of the first two frames
     noisy_a[:2] += 0.05
     score = np.r_[0.0, 0.0, np.full(18, 0.95)]
     ids = np.ones(20, int)
     c, a = backfill_warmup(t, ids, noisy_c, noisy_a, score, np.zeros(20, bool))
     np.testing.assert_allclose(c, centre, atol=1e-9)
-    np.testing.assert_allclose(a, angle, atol=1e-9)
+    np.testing.assert_allclose(a[2:], noisy_a[2:])  # measured rows are kept
+    np.testing.assert_allclose(a[:2], np.median(noisy_a[2:10]))
+    assert np.all(np.abs(a[:2] - heading) < 0.01)
+    # the line through the settling angles, carried back, would be several times further off
+    slope, start = np.polyfit(t[2:10], noisy_a[2:10], 1)
+    assert np.all(np.abs(slope * t[:2] + start - heading) > 3 * np.abs(a[:2] - heading))
     # An entering (truncated) lead-in is left as measured.
     trunc = np.zeros(20, bool)
     trunc[:2] = True
-    c, _ = backfill_warmup(t, ids, noisy_c, noisy_a, score, trunc)
+    c, a = backfill_warmup(t, ids, noisy_c, noisy_a, score, trunc)
     np.testing.assert_allclose(c, noisy_c)
+    np.testing.assert_allclose(a, noisy_a)
 
 
 def _motion_rows(centres: np.ndarray, angles: np.ndarray, length_px: float = 120.0, width_px: float = 36.0) -> list[list]:
