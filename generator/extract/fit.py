@@ -375,7 +375,13 @@ class OrientedBoxFitter:
         min_score: NCC below which an alignment is rejected.
         confident_score: NCC above which a frame may teach the template and the size.
         template_frames: aligned frames averaged into a template before it is frozen.
-        huber: robust threshold on the normalised residual.
+        huber: robust threshold on the normalised residual: a pixel past it weighs
+            ``huber / |residual|``, so what a template does not hold pulls less (the new
+            ground beside a moving body's outline, a crossing's stripes, a stop line).
+        outlier_cutoff: normalised residual past which a pixel is left out of the next
+            step's normalisation (the mean and spread the residuals are taken against);
+            tied to ``huber`` (three times it, 2.4), a car the tests drive under a tree
+            canopy was lost on half of its frames.
         occluded_inliers: fraction of template pixels agreeing below which a box is flagged occluded.
         min_inliers: fraction below which the vehicle counts as hidden (no box).
         inlier_threshold: normalised residual above which a template pixel disagrees (hidden).
@@ -448,7 +454,8 @@ class OrientedBoxFitter:
         min_score: float = 0.5,
         confident_score: float = 0.8,
         template_frames: int = 8,
-        huber: float = 1.2,
+        huber: float = 0.8,
+        outlier_cutoff: float = 3.6,
         occluded_inliers: float = 0.93,
         min_inliers: float = 0.4,
         hidden_max_turn_deg: float = 3.0,
@@ -491,6 +498,7 @@ class OrientedBoxFitter:
         self.confident_score = float(confident_score)
         self.template_frames = int(template_frames)
         self.huber = float(huber)
+        self.outlier_cutoff = float(outlier_cutoff)
         self.occluded_inliers = float(occluded_inliers)
         self.min_inliers = float(min_inliers)
         self.hidden_max_turn_deg = float(hidden_max_turn_deg)
@@ -808,7 +816,7 @@ class OrientedBoxFitter:
                 ae = np.abs(e)
                 # Huber weights: 1 inside the threshold, threshold / |e| outside it
                 wts = np.minimum(self.huber / np.maximum(ae, 1e-12), 1.0) * ok
-                wts_prev = (ae <= 3.0 * self.huber).astype(np.float64)
+                wts_prev = (ae <= self.outlier_cutoff).astype(np.float64)
                 rows = lev.sd_t[:2] if fix_angle else lev.sd_t
                 try:
                     dp = np.linalg.solve(*_normal_equations(rows, wts, e))
