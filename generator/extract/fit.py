@@ -380,8 +380,8 @@ class OrientedBoxFitter:
             ground beside a moving body's outline, a crossing's stripes, a stop line).
         outlier_cutoff: normalised residual past which a pixel is left out of the next
             step's normalisation (the mean and spread the residuals are taken against);
-            tied to ``huber`` (three times it, 2.4), a car the tests drive under a tree
-            canopy was lost on half of its frames.
+            tied to ``huber`` (three times it, 2.4), it lost the track of a car the tests
+            drive under a tree canopy.
         occluded_inliers: fraction of template pixels agreeing below which a box is flagged occluded.
         min_inliers: fraction below which the vehicle counts as hidden (no box).
         inlier_threshold: normalised residual above which a template pixel disagrees (hidden).

@@ -508,7 +508,7 @@ def backfill_warmup(
     those rows' angles. The angle is not extrapolated along its own trend: a new
     template's first angles settle as it is learned (a degree over a few frames),
     and a line through them, carried back, adds that settling to the lead rows
-    (3.4 deg on a car that drove straight). A vehicle already turning keeps the
+    (degrees on a car that drove straight). A vehicle already turning keeps the
     lead rows off by its turn over up to ``max_span_s`` plus half the fitted rows
     (at most 2.1 deg at 0.1 rad/s). Their score stays 0, so they remain marked as
     not measured by the template.
