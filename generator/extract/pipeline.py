@@ -506,7 +506,7 @@ def backfill_warmup(
     edge, their centre is replaced by the straight-line fit in time of the next
     ``n_fit`` confident rows, extrapolated back, and their angle by the median of
     those rows' angles. The angle is not extrapolated along its own trend: a new
-    template's first angles settle as it is learned (a degree over a few frames),
+    template's first angles settle as it is learned,
     and a line through them, carried back, adds that settling to the lead rows
     (degrees on a car that drove straight). A vehicle already turning keeps the
     lead rows off by its turn over up to ``max_span_s`` plus half the fitted rows
