@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -737,6 +738,86 @@ class OrientedBoxFitter:
         self._templates[int(tid)] = tpl
         self._last_area.pop(int(tid), None)
         return tpl
+
+    def rewind(
+        self,
+        track_id: int,
+        history: list[tuple[float, np.ndarray, float]],
+        frames: list[tuple[float, object, np.ndarray | None]],
+        velocity_pxps: np.ndarray | None = None,
+        stop: Callable[[int, np.ndarray], bool] | None = None,
+        n_fit: int = 6,
+        hold_fit: int = 8,
+    ) -> list[tuple[int, np.ndarray, float, float, bool, bool]]:
+        """Align a new track's template back over the frames before its first aligned one.
+
+        A track's template is cut only once its blob holds the whole vehicle and keeps
+        its size; before that its rows are its blob's rectangle (shadow included), or
+        none at all where the detector did not report the vehicle yet (one coming in
+        at the edge beside its shadow, a standing one at the first frames). Those
+        frames show the same vehicle: the template is aligned on them, newest first,
+        from the centre its motion predicts (a straight line in time through the
+        ``n_fit`` nearest poses: the track's first aligned ones, then those found here;
+        with one pose, ``velocity_pxps``). Only the centre is aligned: the angle is held
+        at the median of the first ``hold_fit`` aligned angles (0: aligned too, from the
+        line's). A new template's first angles settle while it learns; a frame aligned
+        freely on it inherits that settling, and on a vehicle cut by the edge the part in
+        view constrains the angle little. The rewind stops
+        at the first frame where the alignment fails, scores below ``confident_score``,
+        has fewer than ``occluded_inliers`` while in full view (``min_inliers`` when cut
+        by the edge), strays from the prediction (see :meth:`_agrees`), sits on the
+        plate, or where ``stop(i, center)`` says another track holds that place. On
+        ground alone a template's score can reach ``min_score`` (it is taken over the
+        pixels that agree), not the score of the vehicle itself.
+
+        Args:
+            track_id: a track with a template (before it is retired).
+            history: ``(time_s, center_px (2,), angle_rad)`` of its first aligned rows, oldest first.
+            frames: ``(time_s, image, valid_mask)`` of earlier frames, newest first
+                (``image`` as for :meth:`fit`).
+            velocity_pxps: ``(2,)`` the track's velocity, used while one pose is known.
+            stop: called with each frame's index in ``frames`` and the aligned centre.
+
+        Returns:
+            ``(i, center_px, angle_rad, score, occluded, truncated)`` per frame aligned,
+            ``i`` its index in ``frames``, in the order of ``frames``.
+        """
+        tpl = self._templates.get(int(track_id))
+        if tpl is None or not tpl.levels or not history:
+            return []
+        poses = [(float(t), np.asarray(c, dtype=np.float64), float(a)) for t, c, a in history[:n_fit]]
+        v0 = np.zeros(2) if velocity_pxps is None else np.asarray(velocity_pxps, dtype=np.float64)
+        held = float(np.median(np.unwrap([float(h[2]) for h in history[:hold_fit]]))) if hold_fit > 0 else None
+        bg = self._bg_gray[1] if self._bg_gray is not None else None
+        keep = self._canvas
+        out = []
+        try:
+            for i, (t, image, valid_mask) in enumerate(frames):
+                c_pred, a_pred = _extrapolate(poses[:n_fit], float(t), v0)
+                if held is not None:
+                    a_pred = held
+                canvas = _Canvas(image, colour=False)
+                self._canvas = canvas
+                gray = canvas.gray
+                atpl = self._body_view(tpl, a_pred)
+                atpl = self._on_learned_ground(atpl, tpl, bg, c_pred, a_pred)
+                res = self._align(gray, atpl, c_pred, a_pred, valid_mask, fix_angle=held is not None)
+                if res is None or res[2] < self.confident_score or res[3] < self.min_inliers:
+                    break
+                c, a, score, inliers, truncated = res
+                if inliers < self.occluded_inliers and not truncated:
+                    break  # partly hidden, or not there: the template's first frames hold no more of it
+                if not self._agrees(c, a, c_pred, a_pred, tpl):
+                    break
+                if bg is not None and self._like_background(gray, bg, tpl, c, a):
+                    break
+                if stop is not None and stop(i, c):
+                    break
+                out.append((i, c, a, score, bool(inliers < self.occluded_inliers), bool(truncated)))
+                poses.insert(0, (float(t), c, a))
+        finally:
+            self._canvas = keep
+        return out
 
     def rotate_template(self, track_id: int) -> None:
         """The tracker turned this track's front around: turn its template with it."""
@@ -2272,6 +2353,23 @@ def _edge_axis(image: np.ndarray, core: np.ndarray, near: float, sigma: float = 
     a = float(np.angle(z)) / 4.0
     a += np.round((near - a) / (np.pi / 2)) * (np.pi / 2)
     return a, float(abs(z) / w.sum())
+
+
+def _extrapolate(poses: list[tuple[float, np.ndarray, float]], t: float, velocity: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and angle at time ``t`` on the straight line in time through ``poses`` ``(time, centre, angle)``.
+
+    With one pose: that pose moved by ``velocity`` (px/s), its angle held.
+    """
+    if len(poses) == 1:
+        t0, c0, a0 = poses[0]
+        return c0 + velocity * (t - t0), a0
+    ts = np.array([p[0] for p in poses])
+    design = np.stack([np.ones_like(ts), ts - ts[0]], axis=1)
+    cs = np.array([p[1] for p in poses])
+    angles = np.unwrap(np.array([p[2] for p in poses]))
+    coef, *_ = np.linalg.lstsq(design, np.column_stack([cs, angles]), rcond=None)
+    c = np.array([1.0, t - ts[0]]) @ coef
+    return c[:2], float(c[2])
 
 
 def _peak_offset(a: float, b: float, c: float) -> float:

@@ -144,6 +144,10 @@ class PlateView:
             return self._full[y0:y1, x0:x1]
         return warp_to_plate(self._source(), self.registration, self.plate_size, region=box)
 
+    def release(self) -> None:
+        """Let go of the frame's colour conversion (made again on the next read): for frames kept a while."""
+        self._bgr = None
+
     def full(self) -> np.ndarray:
         """``(Hp, Wp, 3)`` uint8 BGR, the whole plate grid (made once)."""
         if self._full is None:

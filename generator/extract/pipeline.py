@@ -19,6 +19,7 @@ import json
 import os
 import tempfile
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -88,6 +89,7 @@ class _Rows:
         self.rows: dict[int, list[list]] = {}
         self.confirmed: set[int] = set()
         self.front_known: dict[int, bool] = {}
+        self.at_frame: dict[int, list[tuple[int, np.ndarray]]] = {}  # frame -> (track, centre) of its rows
 
     def add(self, frame: int, states: TrackStates, templated: np.ndarray) -> None:
         for i in range(len(states)):
@@ -103,8 +105,28 @@ class _Rows:
             self.rows.setdefault(tid, []).append([
                 frame, states.time_s, states.center_px[i].copy(), float(states.angle_rad[i]),
                 float(states.length_px[i]), float(states.width_px[i]), float(states.score[i]),
-                bool(states.truncated[i]), bool(states.occluded[i]), bool(templated[i]),
+                bool(states.truncated[i]), bool(states.occluded[i]), bool(templated[i]), False,
             ])  # fmt: skip
+            self.at_frame.setdefault(frame, []).append((tid, states.center_px[i].copy()))
+
+    def rewound(self, tid: int, rows: list[list]) -> None:
+        """Put a track's rows aligned back over earlier frames in place of its rows there (or before them)."""
+        mine = self.rows.setdefault(tid, [])
+        by_frame = {r[0]: r for r in rows}
+        mine[:] = sorted([r for r in mine if r[0] not in by_frame] + rows, key=lambda r: r[0])
+        for r in rows:
+            entries = [e for e in self.at_frame.get(r[0], []) if e[0] != tid]
+            self.at_frame[r[0]] = entries + [(tid, r[2].copy())]
+
+    def held_by_other(self, tid: int, frame: int, center: np.ndarray, radius: float, ended: set[int]) -> bool:
+        """Whether another track has a row at ``frame`` within ``radius`` px of ``center``.
+
+        A track in ``ended`` that was never confirmed does not count: it is not reported.
+        """
+        return any(
+            t != tid and (t in self.confirmed or t not in ended) and float(np.hypot(*(c - center))) < radius
+            for t, c in self.at_frame.get(frame, ())
+        )
 
 
 def track_frames(
@@ -115,6 +137,8 @@ def track_frames(
     min_rows: int = 3,
     min_confidence: float = 0.7,
     on_frame: Callable[[FrameInput, TrackStates, OrientedBoxFitter], None] | None = None,
+    rewind_frames: int = 20,
+    rewind_after: int = 8,
 ) -> PlateTracks:
     """Fit and track every frame; return the tracks with their rigid bodies applied.
 
@@ -126,11 +150,42 @@ def track_frames(
         min_confidence: tracks whose median template score is lower are dropped.
         on_frame: called after each frame with its input, the track states and
             the fitter (for overlays).
+        rewind_frames: the last this many frames are kept; a new track's template,
+            once it has ``rewind_after`` aligned rows (or when the track ends, or the
+            frames do), is aligned back over those of them before its first aligned
+            row (see :meth:`OrientedBoxFitter.rewind`): the frames where it had only
+            its blob's rectangle, or no blob yet. 0: never.
     """
     fitter = fitter or OrientedBoxFitter()
     store = _Rows()
     plate_size = (0, 0)
     last_time = -np.inf
+    recent: deque[FrameInput] = deque(maxlen=max(0, int(rewind_frames)))
+    velocity: dict[int, np.ndarray] = {}
+    rewound: set[int] = set()
+    ended: set[int] = set()  # tracks the tracker has dropped
+
+    def rewind(tid: int) -> None:
+        rewound.add(tid)
+        rows = store.rows.get(tid, [])
+        aligned = [r for r in rows if r[9]]
+        if not aligned or not recent:
+            return
+        first = aligned[0]
+        earlier = [f for f in reversed(recent) if f.frame < first[0]]
+        if not earlier:
+            return
+        history = [(r[1], r[2], r[3]) for r in aligned]
+        radius = 0.5 * first[5]
+        found = fitter.rewind(
+            tid, history, [(f.time_s, f.image, f.valid_mask) for f in earlier], velocity.get(tid),
+            stop=lambda i, c: store.held_by_other(tid, earlier[i].frame, c, radius, ended),
+        )  # fmt: skip
+        store.rewound(tid, [
+            [earlier[i].frame, earlier[i].time_s, c, a, first[4], first[5], score, trunc, occ, True, True]
+            for i, c, a, score, occ, trunc in found
+        ])  # fmt: skip
+
     for fr in frames:
         if fr.time_s <= last_time:
             raise ValueError(f"frame {fr.frame}: time {fr.time_s} s is not after the previous frame's {last_time} s")
@@ -146,8 +201,28 @@ def track_frames(
             fitter.rotate_template(int(states.track_id[i]))
         templated = np.array([fitter.has_template(int(t)) for t in states.track_id], dtype=bool)
         store.add(fr.frame, states, templated)
+        if recent.maxlen:
+            ids = [int(t) for t in states.track_id]
+            present = set(ids)
+            for i, tid in enumerate(ids):
+                velocity[tid] = states.velocity_pxps[i]
+                if templated[i] and tid not in rewound and sum(r[9] for r in store.rows.get(tid, ())) >= rewind_after:
+                    rewind(tid)
+            for tid in [t for t in velocity if t not in present]:
+                if tid not in rewound and fitter.has_template(tid):
+                    rewind(tid)  # ended before it had rewind_after rows (its template is retired on the next frame)
+                del velocity[tid]
+                ended.add(tid)
         if on_frame is not None:
             on_frame(fr, states, fitter)
+        if recent.maxlen:
+            release = getattr(fr.image, "release", None)
+            if release is not None:
+                release()  # a kept frame holds its decoded planes, not their colour conversion too
+            recent.append(fr)
+    for tid in list(velocity):
+        if tid not in rewound and fitter.has_template(tid):
+            rewind(tid)
     plate = _assemble(store, fitter, plate_size, min_rows, min_confidence)
     return merge_rigid_pieces(plate, fitter.max_length_px) if fitter.max_length_px > 0 else plate
 
@@ -287,16 +362,19 @@ def _assemble(
     for tid, rows in store.rows.items():
         if tid not in store.confirmed or len(rows) < min_rows:
             continue
-        aligned = np.array([r[6] for r in rows if r[9]])
+        aligned = np.array([r[6] for r in rows if r[9] and not r[10]])
         # a vehicle is seen whole and matched by its own template on most of its rows;
-        # flicker, ghosts and clutter cut by the edge are not
+        # flicker, ghosts and clutter cut by the edge are not (rows aligned back over
+        # earlier frames do not count: they only extend a track found going forward)
         if aligned.size < min_rows or np.median(aligned) < min_confidence:
             continue
         tracks.append((rows[0][1], tid))
     for new_id, (_, tid) in enumerate(sorted(tracks), start=1):
         rows = store.rows[tid]
         templated = np.array([r[9] for r in rows])
-        body = fitter.body_of(tid, _axis_from_motion(rows, templated))
+        # the axis from the rows aligned going forward: a rewound row's angle is held, not measured
+        forward = templated & ~np.array([r[10] for r in rows], dtype=bool)
+        body = fitter.body_of(tid, _axis_from_motion(rows, forward))
         coarse_l = np.array([r[4] for r in rows])
         coarse_w = np.array([r[5] for r in rows])
         turn = 0.0

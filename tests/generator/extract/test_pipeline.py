@@ -655,3 +655,69 @@ def test_a_lazy_plate_image_gives_the_same_tracks_reading_only_around_the_vehicl
         np.testing.assert_array_equal(getattr(p_lazy, name), getattr(p_whole, name), err_msg=name)
     area = sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in asked) / (len(frames) * PLATE[0] * PLATE[1])
     assert 0.0 < area < 0.5  # two cars on a 32 x 20 m plate: most of it is never resampled
+
+
+def _late_car(missed: int, start: float = 0.2):
+    """A car driving in view from ``start`` whose blobs are dropped before frame ``missed``: frames, truth, canopy, first frame in view."""
+    rng = np.random.default_rng(11)
+    L, Wd = 4.4, 1.8
+    spr = vehicle_sprite(rng, L * PX_PER_M, Wd * PX_PER_M, 200)
+    pose = straight(120, 180, np.deg2rad(8.0), 150.0, t_start=start)
+    frames, truth, canopy = render_scene([Actor(spr, L, Wd, pose)], 1.5, seed=12)
+    frames = [FrameInput(f.frame, f.time_s, f.image, Blobs.empty(f.frame, f.time_s)) if f.frame < missed else f for f in frames]
+    return frames, truth, canopy, min(int(r[0]) for r in truth)
+
+
+def test_frames_before_a_track_is_found_are_aligned_back_with_its_template():
+    """A car the detector misses on its first frames in view (as beside its shadow at the edge) is found there too.
+
+    The car drives in from t = 0.2 s; its blobs are dropped up to frame 12. Its template,
+    cut later, is aligned back over the kept frames: rows appear on the missed frames,
+    where the car was, and on none before it came (the rewind stops on the empty plate).
+    """
+    missed = 12
+    frames, truth, canopy, first_in_view = _late_car(missed)
+
+    no_rewind = track_frames(frames, rewind_frames=0)
+    assert no_rewind.frame.min() >= missed
+
+    plate, table = extract(frames)
+    rows = table[T.FRAME].to_numpy()
+    assert rows.min() == first_in_view  # back to the car's first frame, and not before it
+    back = rows < missed
+    assert back.sum() == missed - first_in_view
+    assert (table[T.CONFIDENCE].to_numpy()[back] > 0.8).all()  # aligned rows, not blob rectangles
+    res = score(table, truth, canopy)
+    assert_good(res, 1, pos_m=0.03, yaw_deg=0.3)
+    assert res["total"] == len(truth) and res["recall"] == 1.0
+
+
+def test_the_rewind_stops_where_another_track_holds_the_place():
+    """``OrientedBoxFitter.rewind`` ends at the first frame its ``stop`` names; the rows store answers it."""
+    from truebox.generator.extract.fit import OrientedBoxFitter
+    from truebox.generator.extract.pipeline import _Rows
+
+    frames, truth = _late_car(missed=12)[:2]
+    fitter = OrientedBoxFitter()
+    plate = track_frames(frames, fitter=fitter, rewind_frames=0)
+    (tid,) = fitter._templates
+    first = np.argmin(plate.frame)
+    history = [(plate.time_s[first], plate.center_px[first], plate.angle_rad[first])]
+    earlier = [(f.time_s, f.image, None) for f in reversed(frames[: plate.frame[first]])]
+    full = fitter.rewind(tid, history, earlier, velocity_pxps=150.0 * np.array([np.cos(np.deg2rad(8.0)), np.sin(np.deg2rad(8.0))]))
+    assert len(full) >= 5
+    for i, c, a, score, occluded, truncated in full:
+        f = plate.frame[first] - 1 - i
+        u, v = truth[truth[:, 0] == f][0, 3:5]
+        assert np.hypot(c[0] - u, c[1] - v) < 1.5 and score > 0.8 and not occluded
+    held = fitter.rewind(tid, history, earlier, velocity_pxps=None, stop=lambda i, c: i == 3)
+    assert [r[0] for r in held] == [0, 1, 2]
+
+    store = _Rows()
+    store.at_frame[7] = [(1, np.array([100.0, 50.0])), (2, np.array([300.0, 50.0]))]
+    store.confirmed.add(1)
+    assert store.held_by_other(3, 7, np.array([104.0, 52.0]), 18.0, ended=set())
+    assert store.held_by_other(3, 7, np.array([104.0, 52.0]), 18.0, ended={1})  # confirmed: still reported
+    assert not store.held_by_other(1, 7, np.array([104.0, 52.0]), 18.0, ended=set())  # its own row
+    assert not store.held_by_other(3, 7, np.array([296.0, 50.0]), 18.0, ended={2})  # dropped, never confirmed
+    assert not store.held_by_other(3, 8, np.array([104.0, 52.0]), 18.0, ended=set())
