@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import cv2
@@ -743,7 +743,7 @@ class OrientedBoxFitter:
         self,
         track_id: int,
         history: list[tuple[float, np.ndarray, float]],
-        frames: list[tuple[float, object, np.ndarray | None]],
+        frames: Iterable[tuple[float, object, np.ndarray | None]],
         velocity_pxps: np.ndarray | None = None,
         stop: Callable[[int, np.ndarray], bool] | None = None,
         n_fit: int = 6,

@@ -160,7 +160,8 @@ def track_frames(
     store = _Rows()
     plate_size = (0, 0)
     last_time = -np.inf
-    recent: deque[FrameInput] = deque(maxlen=max(0, int(rewind_frames)))
+    # (frame, time, image, valid mask packed to bits or None, its shape) of the last frames
+    recent: deque[tuple] = deque(maxlen=max(0, int(rewind_frames)))
     velocity: dict[int, np.ndarray] = {}
     rewound: set[int] = set()
     ended: set[int] = set()  # tracks the tracker has dropped
@@ -172,17 +173,21 @@ def track_frames(
         if not aligned or not recent:
             return
         first = aligned[0]
-        earlier = [f for f in reversed(recent) if f.frame < first[0]]
+        earlier = [k for k in reversed(recent) if k[0] < first[0]]
         if not earlier:
             return
         history = [(r[1], r[2], r[3]) for r in aligned]
         radius = 0.5 * first[5]
+        frames_back = (
+            (t, image, None if bits is None else np.unpackbits(bits, count=shape[0] * shape[1]).reshape(shape).view(bool))
+            for _, t, image, bits, shape in earlier
+        )  # unpacked one by one, as far as the rewind goes
         found = fitter.rewind(
-            tid, history, [(f.time_s, f.image, f.valid_mask) for f in earlier], velocity.get(tid),
-            stop=lambda i, c: store.held_by_other(tid, earlier[i].frame, c, radius, ended),
+            tid, history, frames_back, velocity.get(tid),
+            stop=lambda i, c: store.held_by_other(tid, earlier[i][0], c, radius, ended),
         )  # fmt: skip
         store.rewound(tid, [
-            [earlier[i].frame, earlier[i].time_s, c, a, first[4], first[5], score, trunc, occ, True, True]
+            [earlier[i][0], earlier[i][1], c, a, first[4], first[5], score, trunc, occ, True, True]
             for i, c, a, score, occ, trunc in found
         ])  # fmt: skip
 
@@ -219,7 +224,9 @@ def track_frames(
             release = getattr(fr.image, "release", None)
             if release is not None:
                 release()  # a kept frame holds its decoded planes, not their colour conversion too
-            recent.append(fr)
+            mask = None if fr.valid_mask is None else np.asarray(fr.valid_mask, dtype=bool)
+            bits = None if mask is None else np.packbits(mask, axis=None)
+            recent.append((fr.frame, fr.time_s, fr.image, bits, None if mask is None else mask.shape))
     for tid in list(velocity):
         if tid not in rewound and fitter.has_template(tid):
             rewind(tid)
