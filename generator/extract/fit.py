@@ -719,7 +719,8 @@ class OrientedBoxFitter:
         A = probe.affine(center, a)
         self._canvas.need(A, (w, h))
         chip = cv2.warpAffine(gray, A, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-        fg = self._foreground_in(blobs, bi, A, (h, w), gray, bg)[0] >= 0.5
+        fg_w, shade = self._foreground_in(blobs, bi, A, (h, w), gray, bg)[:2]
+        fg = fg_w >= 0.5
         if fg.sum() < 20:
             return None
         if bg is not None:
@@ -727,6 +728,11 @@ class OrientedBoxFitter:
             # judged inside the blob: its rim may hold ground the mask took in, which is the plate
             inner = cv2.erode(fg.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
             inner = inner if inner.sum() >= 0.3 * fg.sum() else fg
+            # and off its cast shadow, a dimmed copy of the plate: where the shadow is much
+            # of the blob, its correlation with the plate is the shadow's, not the body's
+            lit = inner & ~shade
+            if lit.sum() >= 0.3 * inner.sum():
+                inner = lit
             if _ncc(chip[inner], back[inner]) > self.max_background_ncc:
                 return None  # the blob is the plate itself (light change, ghost, noise): no vehicle to learn
         g = abs(self.mask_grow_px)

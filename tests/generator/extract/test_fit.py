@@ -1247,3 +1247,35 @@ def test_a_template_view_on_part_of_its_mask_aligns_as_a_template_cut_with_that_
     # a level the template does not align on comes from its chip
     coarse = _Template(chip, mask, body, (0.0,)).view(part, (2.0,))
     np.testing.assert_allclose(coarse.levels[0].tn, _Template(chip, part, body, (2.0,)).levels[0].tn, atol=1e-9)
+
+
+def _painted_scene(rng, with_body: bool, H: int = 160, W: int = 220):
+    """Frames of a standing plain dark-red body and its cast shadow on textured ground, with their colour plate and blob."""
+    plate = textured(rng, H, W, amp=40.0, base=120.0)
+    c, a, L, Wd = np.array([100.0, 60.0]), np.deg2rad(12.0), 60.0, 26.0
+    m = rect_mask(H, W, c, a, L, Wd) if with_body else np.zeros((H, W), np.float32)
+    s = rect_mask(H, W, c + np.array([20.0, 28.0]), a, L, Wd)
+    paint = np.array([10.0, 35.0, 130.0])  # BGR: in grey about as dark as the shadow, and plain
+    background = np.repeat(np.clip(plate, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2)
+    blob = (m >= 0.5) | (s >= 0.5)
+    frames = []
+    for _ in range(4):
+        img = m[:, :, None] * paint + (1 - m[:, :, None]) * (plate * (1 - 0.5 * s))[:, :, None] + rng.normal(0, 1.0, (H, W, 3))
+        frames.append(np.clip(img, 0, 255).astype(np.uint8))
+    return frames, background, blob
+
+
+@pytest.mark.parametrize("with_body", [True, False])
+def test_a_plain_body_beside_a_large_shadow_is_not_taken_for_the_plate_but_a_shadow_alone_is(with_body):
+    """The plate test of a new template reads the blob off its cast shadow, a dimmed copy of the plate.
+
+    Over the whole blob the shadow's texture correlates with the plate by about 0.7
+    (above the 0.6 that marks a blob as the plate itself), and a standing car with a
+    large shadow never got a template; a blob that is only shadow must still get none.
+    """
+    frames, background, blob = _painted_scene(np.random.default_rng(3), with_body)
+    fitter = OrientedBoxFitter()
+    tracker = Tracker(min_hits=1)
+    for k, img in enumerate(frames):
+        st = tracker.update(fitter.fit(img, one_blob(blob, k), tracker.predict(k / 30.0), background=background), k / 30.0)
+    assert fitter.has_template(int(st.track_id[0])) == with_body
