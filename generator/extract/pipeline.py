@@ -112,8 +112,8 @@ class _Rows:
     def rewound(self, tid: int, rows: list[list]) -> None:
         """Put a track's rows aligned back over earlier frames in place of its rows there (or before them)."""
         mine = self.rows.setdefault(tid, [])
-        by_frame = {r[0]: r for r in rows}
-        mine[:] = sorted([r for r in mine if r[0] not in by_frame] + rows, key=lambda r: r[0])
+        frames = {r[0] for r in rows}
+        mine[:] = sorted([r for r in mine if r[0] not in frames] + rows, key=lambda r: r[0])
         for r in rows:
             entries = [e for e in self.at_frame.get(r[0], []) if e[0] != tid]
             self.at_frame[r[0]] = entries + [(tid, r[2].copy())]
