@@ -458,7 +458,7 @@ def _assemble(
 
 def _axis_from_motion(
     rows: list[list], templated: np.ndarray, min_chords: int = 5, min_turn_deg: float = 0.5, max_slip_deg: float = 0.3,
-    max_span: int = 300, turn_chords: int = 12,
+    max_span: int = 300,
 ) -> float | None:
     """The body axis relative to the template frame, from the direction of motion on straight stretches.
 
@@ -474,12 +474,9 @@ def _axis_from_motion(
     template turned by at most ``min_turn_deg`` and the slip that turn allows
     (half the body's length times the turn over the distance) stays under
     ``max_slip_deg``. A chord spans at most ``max_span`` rows (10 s at 30 fps;
-    over longer it would hardly stay straight). Where fewer than ``min_chords``
-    chords count (a vehicle that kept turning), all chords fit the tilt and the
-    slip its changing turn explains (:func:`_axis_from_turn`, at least
-    ``turn_chords`` of them). Returns None when neither gives it (a vehicle that
-    stood, crept less than a quarter of its length, or drove one steady curve):
-    the image then gives the axis.
+    over longer it would hardly stay straight). Returns None when fewer than
+    ``min_chords`` chords count (a vehicle that stood, crept less than a quarter
+    of its length, or kept turning): the image then gives the axis.
     """
     idx = np.flatnonzero(templated)
     if idx.size < 2 * min_chords:
@@ -504,40 +501,12 @@ def _axis_from_motion(
     turn = np.abs(a[j] - a[i])
     slip = turn * 0.5 * length / moved
     ok = (turn <= np.deg2rad(min_turn_deg)) & (slip <= np.deg2rad(max_slip_deg))
-    heading = np.arctan2(d[:, 1], d[:, 0])
-    axial = np.angle(np.exp(2j * (heading - 0.5 * (a[i] + a[j])))) / 2.0  # driving backwards is the same axis
-    if ok.sum() >= min_chords:
-        return float(np.median(axial[ok]))
-    return _axis_from_turn(axial, (a[j] - a[i]) / moved, length, min_chords=turn_chords)
-
-
-def _axis_from_turn(axial: np.ndarray, curvature: np.ndarray, length: float, min_chords: int = 12, min_slip_range_deg: float = 1.0, max_tilt_deg: float = 10.0) -> float | None:
-    """The template's tilt on the body from chords of a vehicle whose turn changes along its track.
-
-    A rigid body rolling without side slip at its rear axle moves its centre off its
-    axis by about the centre's distance ahead of that axle times the path's
-    curvature. Each chord's angle off the template's axis (``axial``, radians) is
-    then the tilt plus that distance times the chord's curvature (``curvature``,
-    radians of turn per pixel travelled): a line in the curvature whose intercept is
-    the tilt, fitted robustly (Huber-like reweighting). Only where the curvature
-    spans enough to part the two (the slip it explains over half the ``length``
-    ranges over ``min_slip_range_deg``; a constant curve cannot tell a tilt from a
-    slip), with ``min_chords`` chords, a distance ahead within the body and a tilt
-    within ``max_tilt_deg``; else None.
-    """
-    if axial.size < min_chords or np.ptp(curvature) * 0.5 * length < np.deg2rad(min_slip_range_deg):
+    if ok.sum() < min_chords:
         return None
-    A = np.stack([np.ones_like(curvature), curvature], axis=1)
-    w = np.ones_like(curvature)
-    for _ in range(5):
-        coef, *_ = np.linalg.lstsq(A * w[:, None], axial * w, rcond=None)
-        res = axial - A @ coef
-        scale = 1.4826 * float(np.median(np.abs(res))) + 1e-9
-        w = 1.0 / np.maximum(1.0, np.abs(res) / (2.0 * scale))
-    tilt, ahead = float(coef[0]), float(coef[1])
-    if abs(ahead) > 0.7 * length or abs(tilt) > np.deg2rad(max_tilt_deg):
-        return None
-    return tilt
+    heading = np.arctan2(d[ok, 1], d[ok, 0])
+    diff = heading - 0.5 * (a[i][ok] + a[j][ok])
+    axial = np.angle(np.exp(2j * diff)) / 2.0  # driving backwards is the same axis
+    return float(np.median(axial))
 
 
 def _join_truncated_runs(t: np.ndarray, c: np.ndarray, templated: np.ndarray, truncated: np.ndarray, k: int = 5) -> np.ndarray:

@@ -561,29 +561,6 @@ def test_a_slow_vehicle_on_a_curve_gives_no_axis_from_its_motion():
     assert _axis_from_motion(_motion_rows(centres, heading), np.ones(n, bool)) is None
 
 
-def test_a_vehicle_that_turns_gives_its_axis_from_the_slip_its_changing_turn_explains():
-    """A car drives straight for 4 frames, then turns ever tighter; its template is tilted 2 deg on its body.
-
-    Too few chords are straight for the straight-chord axis; each chord's angle off
-    the template's axis is the tilt plus the centre's slip (its distance ahead of
-    the rear axle times the curvature), and the curvature changes, so the line
-    through them gives the tilt. A sign error or ignoring the slip fails this.
-    """
-    from truebox.generator.extract.pipeline import _axis_from_motion
-
-    rng = np.random.default_rng(4)
-    n, dt, speed, ahead, tilt = 90, 1 / 30.0, 200.0, 30.0, np.deg2rad(2.0)
-    yaw_rate = np.where(np.arange(n) < 4, 0.0, np.linspace(0.0, 0.6, n))  # rad/s
-    psi = 0.3 + np.cumsum(yaw_rate) * dt
-    rear = np.cumsum(speed * dt * np.stack([np.cos(psi), np.sin(psi)], axis=1), axis=0) + [100.0, 100.0]
-    centres = rear + ahead * np.stack([np.cos(psi), np.sin(psi)], axis=1) + rng.normal(0, 0.05, (n, 2))
-    angles = psi - tilt + rng.normal(0, np.deg2rad(0.05), n)
-    rows = _motion_rows(centres, angles)
-    assert _axis_from_motion(rows, np.ones(n, bool), turn_chords=10**6) is None  # the straight chords alone: too few
-    axis = _axis_from_motion(rows, np.ones(n, bool))
-    assert axis is not None and abs(np.rad2deg(axis - tilt)) < 0.15
-
-
 def test_an_entering_vehicle_does_not_jump_where_its_template_takes_over():
     """Its truncated first rows are anchored on a blob that took in the shadow ahead: they join the aligned rows."""
     from truebox.generator.extract.pipeline import _join_truncated_runs
