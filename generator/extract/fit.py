@@ -763,10 +763,10 @@ class OrientedBoxFitter:
         at the edge beside its shadow, a standing one at the first frames). Those
         frames show the same vehicle: the template is aligned on them, newest first,
         from the centre its motion predicts (a straight line in time through the
-        ``n_fit`` nearest poses: the track's first aligned ones, then those found here;
-        with one pose, ``velocity_pxps``). Only the centre is aligned: the angle is held
-        at the median of the first ``hold_fit`` aligned angles (0: aligned too, from the
-        line's). A new template's first angles settle while it learns; a frame aligned
+        ``n_fit`` nearest centres: the track's first aligned ones, then those found here;
+        with one, ``velocity_pxps``). Only the centre is aligned: the angle is held at the
+        median of the first ``hold_fit`` aligned angles. A new template's first angles
+        settle while it learns; a frame aligned
         freely on it inherits that settling, and on a vehicle cut by the edge the part in
         view constrains the angle little. The rewind stops
         at the first frame where the alignment fails, scores below ``confident_score``,
@@ -791,36 +791,34 @@ class OrientedBoxFitter:
         tpl = self._templates.get(int(track_id))
         if tpl is None or not tpl.levels or not history:
             return []
-        poses = [(float(t), np.asarray(c, dtype=np.float64), float(a)) for t, c, a in history[:n_fit]]
+        poses = [(float(t), np.asarray(c, dtype=np.float64)) for t, c, _ in history[:n_fit]]
         v0 = np.zeros(2) if velocity_pxps is None else np.asarray(velocity_pxps, dtype=np.float64)
-        held = float(np.median(np.unwrap([float(h[2]) for h in history[:hold_fit]]))) if hold_fit > 0 else None
+        held = float(np.median(np.unwrap([float(h[2]) for h in history[: max(1, hold_fit)]])))
         bg = self._bg_gray[1] if self._bg_gray is not None else None
         keep = self._canvas
         out = []
         try:
             for i, (t, image, valid_mask) in enumerate(frames):
-                c_pred, a_pred = _extrapolate(poses[:n_fit], float(t), v0)
-                if held is not None:
-                    a_pred = held
+                c_pred = _extrapolate(poses[:n_fit], float(t), v0)
                 canvas = _Canvas(image, colour=False)
                 self._canvas = canvas
                 gray = canvas.gray
-                atpl = self._body_view(tpl, a_pred)
-                atpl = self._on_learned_ground(atpl, tpl, bg, c_pred, a_pred)
-                res = self._align(gray, atpl, c_pred, a_pred, valid_mask, fix_angle=held is not None)
+                atpl = self._body_view(tpl, held)
+                atpl = self._on_learned_ground(atpl, tpl, bg, c_pred, held)
+                res = self._align(gray, atpl, c_pred, held, valid_mask, fix_angle=True)
                 if res is None or res[2] < self.confident_score or res[3] < self.min_inliers:
                     break
                 c, a, score, inliers, truncated = res
                 if inliers < self.occluded_inliers and not truncated:
                     break  # partly hidden, or not there: the template's first frames hold no more of it
-                if not self._agrees(c, a, c_pred, a_pred, tpl):
+                if not self._agrees(c, a, c_pred, held, tpl):
                     break
                 if bg is not None and self._like_background(gray, bg, tpl, c, a):
                     break
                 if stop is not None and stop(i, c):
                     break
                 out.append((i, c, a, score, bool(inliers < self.occluded_inliers), bool(truncated)))
-                poses.insert(0, (float(t), c, a))
+                poses.insert(0, (float(t), c))
         finally:
             self._canvas = keep
         return out
@@ -2361,21 +2359,18 @@ def _edge_axis(image: np.ndarray, core: np.ndarray, near: float, sigma: float = 
     return a, float(abs(z) / w.sum())
 
 
-def _extrapolate(poses: list[tuple[float, np.ndarray, float]], t: float, velocity: np.ndarray) -> tuple[np.ndarray, float]:
-    """Centre and angle at time ``t`` on the straight line in time through ``poses`` ``(time, centre, angle)``.
+def _extrapolate(poses: list[tuple[float, np.ndarray]], t: float, velocity: np.ndarray) -> np.ndarray:
+    """Centre at time ``t`` on the straight line in time through ``poses`` ``(time, centre (2,))``.
 
-    With one pose: that pose moved by ``velocity`` (px/s), its angle held.
+    With one pose: that centre moved by ``velocity`` (px/s).
     """
     if len(poses) == 1:
-        t0, c0, a0 = poses[0]
-        return c0 + velocity * (t - t0), a0
+        t0, c0 = poses[0]
+        return c0 + velocity * (t - t0)
     ts = np.array([p[0] for p in poses])
     design = np.stack([np.ones_like(ts), ts - ts[0]], axis=1)
-    cs = np.array([p[1] for p in poses])
-    angles = np.unwrap(np.array([p[2] for p in poses]))
-    coef, *_ = np.linalg.lstsq(design, np.column_stack([cs, angles]), rcond=None)
-    c = np.array([1.0, t - ts[0]]) @ coef
-    return c[:2], float(c[2])
+    coef, *_ = np.linalg.lstsq(design, np.array([p[1] for p in poses]), rcond=None)
+    return np.array([1.0, t - ts[0]]) @ coef
 
 
 def _peak_offset(a: float, b: float, c: float) -> float:
